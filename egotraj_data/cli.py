@@ -1,0 +1,100 @@
+"""The ``egotraj`` command line: one entry point, subcommands registered in one visible table.
+
+Each subcommand names the module that implements it (imported only when it runs) and the extra it
+needs, so ``egotraj --help`` never imports torch or open3d, and a missing extra gives the exact
+``pip install egotraj[...]`` to run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from egotraj_data import __version__
+from egotraj_data.errors import EgoTrajError
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: ``target`` is ``"module:function"`` of a function ``(args) -> int``; ``add_args``
+    is ``"module:function"`` that fills the subparser (kept light: it must not import heavy deps)."""
+
+    name: str
+    help: str
+    target: str
+    add_args: str
+    extra: str | None = None  # the pip extra that brings the dependencies, if any
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command("schema", "print the sample schema's field table", "egotraj_data.cli:run_schema",
+            "egotraj_data.cli:args_schema"),
+)
+
+
+def args_schema(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--format", choices=("markdown", "yaml", "json"), default="markdown",
+                   help="output format (default: markdown)")
+
+
+def run_schema(args: argparse.Namespace) -> int:
+    from egotraj_data import schema
+
+    out = {"markdown": schema.table_markdown, "yaml": schema.table_yaml, "json": schema.table_json}[args.format]()
+    print(out)
+    return 0
+
+
+def _resolve(spec: str) -> Callable:
+    mod, _, attr = spec.partition(":")
+    return getattr(importlib.import_module(mod), attr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="egotraj",
+        description="EgoTraj: 6DoF object manipulation trajectories from egocentric video.",
+    )
+    parser.add_argument("--version", action="version", version=f"egotraj {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for cmd in COMMANDS:
+        p = sub.add_parser(cmd.name, help=cmd.help, description=cmd.help)
+        try:
+            _resolve(cmd.add_args)(p)
+        except ImportError:  # the argument module itself needs the extra: keep the command listed
+            p.add_argument("rest", nargs=argparse.REMAINDER)
+        p.set_defaults(_command=cmd)
+    return parser
+
+
+def _missing_extra(cmd: Command, err: ImportError) -> int:
+    extra = f"egotraj[{cmd.extra}]" if cmd.extra else "egotraj"
+    missing = getattr(err, "name", None) or str(err)
+    print(f"egotraj {cmd.name}: needs '{missing}', which is not installed; run: pip install '{extra}'",
+          file=sys.stderr)
+    return 3
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    cmd: Command | None = getattr(args, "_command", None)
+    if cmd is None:
+        parser.print_help()
+        return 0
+    try:
+        fn = _resolve(cmd.target)
+    except ImportError as e:
+        return _missing_extra(cmd, e)
+    try:
+        return int(fn(args) or 0)
+    except (EgoTrajError, FileNotFoundError, ValueError) as e:
+        print(f"egotraj {cmd.name}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,36 @@
+"""Typed errors raised by EgoTraj: one hierarchy so callers can catch everything the package raises."""
+
+from __future__ import annotations
+
+
+class EgoTrajError(Exception):
+    """Base class of every error EgoTraj raises on purpose."""
+
+
+class SchemaError(EgoTrajError, ValueError):
+    """A record does not match the sample schema.
+
+    ``problems`` lists every offending ``(field, message)`` pair, gathered before raising.
+    """
+
+    def __init__(self, problems: list[tuple[str, str]], *, where: str | None = None):
+        self.problems = list(problems)
+        self.where = where
+        head = f"{where}: " if where else ""
+        lines = "; ".join(f"field '{f}': {m}" for f, m in self.problems)
+        super().__init__(f"{head}{len(self.problems)} schema problem(s): {lines}")
+
+
+class ConventionError(EgoTrajError, ValueError):
+    """An array does not follow the declared convention (shape, frame, quaternion order)."""
+
+
+class BackendNotFoundError(EgoTrajError, KeyError):
+    """A backend name is not in its stage's registry."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; we want it plain
+        return str(self.args[0]) if self.args else ""
+
+
+class MissingExtraError(EgoTrajError, ImportError):
+    """An optional dependency is missing; the message names the ``pip install egotraj[...]`` that brings it."""
