@@ -32,6 +32,8 @@ class Command:
 COMMANDS: tuple[Command, ...] = (
     Command("schema", "print the sample schema's field table", "egotraj_data.cli:run_schema",
             "egotraj_data.cli:args_schema"),
+    Command("synth", "write synthetic raw data in the Ego-Exo4D / HOT3D layouts, or one clip directory",
+            "egotraj_builders.synthetic.cli:run", "egotraj_builders.synthetic.cli:add_args", extra="build"),
 )
 
 

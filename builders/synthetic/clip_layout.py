@@ -1,0 +1,63 @@
+"""Write one synthetic clip in the plain clip-directory contract that ``egotraj extract`` reads.
+
+``rgb/%06d.jpg``, ``depth/%06d.png`` (uint16 mm; exact, or monocular-like noise with ``noise_level``;
+omitted with ``depth=False``), ``intrinsics.json``, ``mask.png`` (first-frame object mask), ``meta.json``
+(``fps``, ``action``, ``object``), ``ground_truth.json`` (the trajectory by the definitions in
+``docs/ground_truth.md``, plus per-frame world poses) and ``ground_truth/instances/%06d.png``.
+Frames are the action's span sampled at ``fps`` (20 by default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from egotraj_builders.synthetic import truth
+from egotraj_builders.synthetic.io import depth_png_bytes, jpeg_bytes, png_bytes, write_bytes, write_json
+from egotraj_builders.synthetic.noise import MonocularDepthNoise
+from egotraj_builders.synthetic.world import TakeConfig, sample_take
+from tqdm import tqdm
+
+
+def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: float = 20.0, depth: bool = True,
+               noise_level: float = 0.0, margin_s: float = 0.1, rigid_only: bool = True,
+               progress: bool = True) -> dict:
+    """Render one clip (one action) into ``out``; returns the ground truth dict written."""
+    cfg = replace(config or TakeConfig(), fps=fps, actions=1)
+    if rigid_only:
+        cfg = replace(cfg, towel_prob=0.0)
+    take = sample_take(seed, cfg)
+    act = take.actions[0]
+    times = np.arange(take.n_frames) / fps
+    frames = np.flatnonzero((times >= act.start_s - margin_s) & (times <= act.end_s + margin_s))
+    out = Path(out)
+    body = take.body(act.body)
+    K = take.K
+    noise = MonocularDepthNoise(noise_level, (cfg.height, cfg.width), seed) if noise_level > 0 else None
+    first = None
+    for j, i in enumerate(tqdm(frames, desc="render clip", disable=not progress)):
+        fr = take.render_frame(int(i))
+        first = first or fr
+        write_bytes(out / "rgb" / f"{j:06d}.jpg", jpeg_bytes(fr.rgb))
+        if depth:
+            d = noise.apply(fr.depth, int(i)) if noise else fr.depth
+            write_bytes(out / "depth" / f"{j:06d}.png", depth_png_bytes(d))
+        write_bytes(out / "ground_truth" / "instances" / f"{j:06d}.png", png_bytes(fr.instance))
+    mask = first.instance == body.instance_id
+    write_bytes(out / "mask.png", png_bytes(mask.astype(np.uint8) * 255))
+    write_json(out / "intrinsics.json", {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
+                                         "width": cfg.width, "height": cfg.height})
+    write_json(out / "meta.json", {"fps": fps, "action": act.text, "object": act.object_name})
+    pts = truth.visible_points(first.depth, first.instance, body.instance_id, K)
+    centroid = pts.mean(0) if len(pts) else np.full(3, np.nan)
+    gt = truth.trajectory(take.camera[frames], take.poses[act.body][frames], centroid)
+    hand = next((b for b in take.bodies if b.name == "hand"), None)
+    record = {k: v.tolist() for k, v in gt.items()}
+    record.update(frames=frames.tolist(), fps=fps, verb=act.verb, verb_lemma=act.verb_lemma, text=act.text,
+                  object_name=act.object_name, is_rigid=act.rigid, object_instance_id=body.instance_id,
+                  hand_instance_id=hand.instance_id if hand else None, n_visible_points=len(pts),
+                  noise_level=noise_level, seed=seed,
+                  T_world_camera=take.camera[frames].tolist(), T_world_object=take.poses[act.body][frames].tolist())
+    write_json(out / "ground_truth.json", record)
+    return record

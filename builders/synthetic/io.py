@@ -1,0 +1,115 @@
+"""Deterministic file writers shared by the synthetic layouts: JSON, images, MP4, tar members, RLE masks."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tarfile
+from pathlib import Path
+
+import numpy as np
+
+from egotraj_data.conventions import DEPTH_SCALE_MM
+
+JPEG_QUALITY = 95
+
+
+def write_json(path: Path, obj) -> None:
+    """Write JSON with sorted keys and a trailing newline, atomically (same input, same bytes)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def jpeg_bytes(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def png_bytes(img: np.ndarray) -> bytes:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img[..., ::-1] if img.ndim == 3 else img)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def depth_png_bytes(depth_m: np.ndarray) -> bytes:
+    """Metres (0 = none) -> 16-bit PNG of millimetres, rounded; > 65.535 m saturates."""
+    mm = np.clip(np.round(np.asarray(depth_m, dtype=np.float64) * DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
+    return png_bytes(mm)
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+
+
+class Mp4Writer:
+    """MPEG-4 Part 2 video through OpenCV's bundled FFmpeg (``mp4v``), 30 fps by default.
+
+    Measured on the synthetic texture: mean luma error about 2 grey levels; colour errs more, since the
+    video is 4:2:0 like the real Ego-Exo4D MP4s.
+    """
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float = 30.0):
+        import cv2
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+        if not self._w.isOpened():
+            raise RuntimeError(f"{path}: OpenCV cannot open an MPEG-4 writer")
+
+    def write(self, rgb: np.ndarray) -> None:
+        self._w.write(np.ascontiguousarray(rgb[..., ::-1]))
+
+    def close(self) -> None:
+        self._w.release()
+
+
+class TarWriter:
+    """A tar with fixed metadata (mtime 0, uid 0, mode 0644) so identical members give identical bytes."""
+
+    def __init__(self, path: Path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._tmp = path.with_name(path.name + ".tmp")
+        self._tar = tarfile.open(self._tmp, "w", format=tarfile.USTAR_FORMAT)
+
+    def add(self, name: str, data: bytes) -> None:
+        info = tarfile.TarInfo(name)
+        info.size, info.mtime, info.mode = len(data), 0, 0o644
+        info.uid = info.gid = 0
+        info.uname = info.gname = ""
+        self._tar.addfile(info, io.BytesIO(data))
+
+    def close(self) -> None:
+        self._tar.close()
+        os.replace(self._tmp, self.path)
+
+
+def rle_encode(mask: np.ndarray) -> list[int]:
+    """HOT3D-Clips RLE (``clip_util``): row-major flatten, ``[start, length, ...]`` with 1-based starts."""
+    flat = np.concatenate([[0], np.asarray(mask, bool).ravel().astype(np.int8), [0]])
+    change = np.flatnonzero(np.diff(flat))
+    starts, ends = change[0::2], change[1::2]
+    out = np.empty(2 * len(starts), dtype=np.int64)
+    out[0::2] = starts + 1
+    out[1::2] = ends - starts
+    return out.tolist()
+
+
+def rle_decode(rle: list[int], height: int, width: int) -> np.ndarray:
+    """Inverse of :func:`rle_encode` (1-based starts, as HOT3D's ``decode_binary_mask_rle``)."""
+    flat = np.zeros(height * width, dtype=bool)
+    r = np.asarray(rle, dtype=np.int64)
+    for s, n in zip(r[0::2] - 1, r[1::2]):
+        flat[s : s + n] = True
+    return flat.reshape(height, width)

@@ -1,0 +1,220 @@
+"""CPU ray-cast rendering of textured bodies (Open3D ``RaycastingScene``, no OpenGL).
+
+Colour comes from a procedural solid texture evaluated in each body's own rest frame, so texture
+moves rigidly with the body; it is supersampled (``ss`` x ``ss`` rays per pixel, averaged) so that
+fine texture does not alias. Depth and instance ids come from one ray through each pixel centre: the
+depth is the exact z-depth of that ray's hit (rays are ``K⁻¹[u, v, 1]``, so ``t_hit`` is z).
+Camera frames follow OpenCV axes; poses are ``T_world_from_x``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+BACKGROUND = np.array([0.42, 0.44, 0.47])
+LIGHT = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
+
+
+@dataclass
+class Texture:
+    """Procedural solid texture: a product of plane waves, two colours, cycles per metre ``freq``."""
+
+    base: np.ndarray
+    accent: np.ndarray
+    waves: np.ndarray  # (4, 3) wave vectors, radians per metre
+    phases: np.ndarray  # (4,)
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, freq: tuple[float, float]) -> Texture:
+        dirs = rng.normal(size=(4, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        k = 2 * np.pi * rng.uniform(*freq, size=(4, 1)) * dirs
+        base = rng.uniform(0.15, 0.85, 3)
+        accent = np.clip(1.0 - base + rng.normal(0, 0.15, 3), 0.05, 0.95)
+        return cls(base, accent, k, rng.uniform(0, 2 * np.pi, 4))
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        """(N, 3) rest-frame points (m) -> (N, 3) RGB in [0, 1]."""
+        p = np.asarray(p, dtype=np.float32)
+        s = p @ self.waves.T.astype(np.float32)  # (N, 4)
+        s += self.phases.astype(np.float32)
+        np.sin(s, out=s)
+        v = s[:, 0] * s[:, 1]
+        v += 0.5 * s[:, 2] * s[:, 3]  # in [-1.5, 1.5], blob-like: corners to track
+        v *= 0.45
+        v += 0.5
+        np.clip(v, 0.0, 1.0, out=v)
+        base = self.base.astype(np.float32)
+        return base + v[:, None] * (self.accent - self.base).astype(np.float32)
+
+
+@dataclass
+class Body:
+    """A renderable body: rest-frame mesh (vertices (V, 3), triangles (F, 3)), texture, instance id."""
+
+    name: str
+    instance_id: int
+    vertices: np.ndarray
+    triangles: np.ndarray
+    texture: Texture
+    rigid: bool = True
+    rest_vertices: np.ndarray | None = None  # non-rigid bodies: texture coordinates per vertex
+    meta: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_mesh(cls, name: str, instance_id: int, mesh, texture: Texture, **kw) -> Body:
+        return cls(name, instance_id, np.asarray(mesh.vertices, dtype=np.float64),
+                   np.asarray(mesh.triangles, dtype=np.int32), texture, **kw)
+
+
+@dataclass
+class Frame:
+    """One rendered frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres (0 = nothing hit),
+    ``instance`` (H, W) uint8 instance ids (0 = background)."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    instance: np.ndarray
+
+
+def _camera_dirs(K: np.ndarray, width: int, height: int, ss: int) -> np.ndarray:
+    """(H*ss * W*ss, 3) float32 ray directions ``K⁻¹[u, v, 1]`` in the camera frame, ss x ss per pixel."""
+    offs = (np.arange(ss) + 0.5) / ss - 0.5
+    u = (np.arange(width)[:, None] + offs[None]).ravel()
+    v = (np.arange(height)[:, None] + offs[None]).ravel()
+    d = np.empty((len(v), len(u), 3), dtype=np.float32)
+    d[..., 0] = ((u - K[0, 2]) / K[0, 0])[None, :]
+    d[..., 1] = ((v - K[1, 2]) / K[1, 1])[:, None]
+    d[..., 2] = 1.0
+    return d.reshape(-1, 3)
+
+
+class Renderer:
+    """Renders a list of (body, pose) pairs from a pinhole camera.
+
+    Args:
+        K: (3, 3) pinhole intrinsics of the output image (pixels).
+        width, height: output size in pixels.
+        ss: supersampling factor per axis for colour (1 disables anti-aliasing).
+        threads: ray-casting threads (0 = Open3D's default, all cores).
+    """
+
+    def __init__(self, K: np.ndarray, width: int, height: int, *, ss: int = 2, threads: int = 1):
+        self.K = np.asarray(K, dtype=np.float64)
+        self.width, self.height, self.ss, self.threads = int(width), int(height), int(ss), int(threads)
+        self._dirs = {s: _camera_dirs(self.K, self.width, self.height, s) for s in {1, self.ss}}
+
+    def _rays(self, T_world_cam: np.ndarray, ss: int) -> np.ndarray:
+        """World-frame rays. (Casting in the camera frame, rays all from the origin, measured 35 % slower.)"""
+        d = self._dirs[ss]
+        rays = np.empty((len(d), 6), dtype=np.float32)
+        rays[:, :3] = T_world_cam[:3, 3]
+        np.matmul(d, T_world_cam[:3, :3].T.astype(np.float32), out=rays[:, 3:])
+        return rays
+
+    def render(self, items: list[tuple[Body, np.ndarray]], T_world_cam: np.ndarray,
+               vertices: dict[str, np.ndarray] | None = None) -> Frame:
+        """Render bodies at world poses (4x4 ``T_world_from_body``); ``vertices`` overrides the rest
+        vertices of non-rigid bodies (their current shape, in the body frame)."""
+        import open3d as o3d
+
+        scene = o3d.t.geometry.RaycastingScene()
+        gid_to_item: dict[int, tuple[Body, np.ndarray]] = {}
+        for body, pose in items:
+            verts = (vertices or {}).get(body.name, body.vertices)
+            vw = verts @ pose[:3, :3].T + pose[:3, 3]
+            gid = scene.add_triangles(o3d.core.Tensor(vw.astype(np.float32)),
+                                      o3d.core.Tensor(body.triangles.astype(np.uint32)))
+            gid_to_item[gid] = (body, pose)
+        h, w, ss = self.height, self.width, self.ss
+        if ss == 1:
+            centre = self._cast(scene, self._rays(T_world_cam, 1), want_colour=True, items=gid_to_item)
+            rgb, depth, gid = centre["rgb"], centre["t"], centre["gid"]
+        else:
+            sub = self._cast(scene, self._rays(T_world_cam, ss), want_colour=True, items=gid_to_item)
+            blocks = sub["rgb"].reshape(h, ss, w, ss, 3)
+            rgb = sum(blocks[:, i, :, j] for i in range(ss) for j in range(ss)) * (1.0 / ss**2)
+            depth, gid = self._centre_depth(scene, sub, T_world_cam)
+        depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32).reshape(h, w)
+        inst = np.zeros(h * w, np.uint8)
+        for g, (body, _) in gid_to_item.items():
+            inst[gid.ravel() == g] = body.instance_id
+        return Frame((np.clip(rgb.reshape(h, w, 3), 0, 1) * 255 + 0.5).astype(np.uint8), depth, inst.reshape(h, w))
+
+    def _centre_depth(self, scene, sub: dict, T_world_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact pixel-centre depth without casting every centre ray.
+
+        Where all sub-samples of a pixel hit one triangle, 1/z is affine over it, so the mean of 1/z
+        over the symmetric sub-sample grid is exactly 1/z at the centre. Only the other pixels (edges,
+        where samples straddle triangles) get a centre ray.
+        """
+        import open3d as o3d
+
+        h, w, ss = self.height, self.width, self.ss
+        t = sub["t"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
+        gid = sub["gid"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
+        prim = sub["prim"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
+        same = (gid == gid[:, :1]).all(1) & (prim == prim[:, :1]).all(1) & np.isfinite(t).all(1)
+        with np.errstate(divide="ignore"):
+            depth = np.where(same, 1.0 / (1.0 / t).mean(1), np.nan)
+        out_gid = np.where(same, gid[:, 0], -1)
+        rest = np.flatnonzero(~same)
+        if rest.size:
+            rays = self._rays(T_world_cam, 1)[rest]
+            ans = scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+            depth[rest] = ans["t_hit"].numpy()
+            out_gid[rest] = ans["geometry_ids"].numpy().astype(np.int64)
+        out_gid[~np.isfinite(depth)] = -1
+        return depth, out_gid
+
+    def _cast(self, scene, rays: np.ndarray, *, want_colour: bool, items) -> dict:
+        import open3d as o3d
+
+        ans = scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)
+        out = {"t": ans["t_hit"].numpy(), "gid": ans["geometry_ids"].numpy().astype(np.int64),
+               "prim": ans["primitive_ids"].numpy(), "uv": ans["primitive_uvs"].numpy(),
+               "n": ans["primitive_normals"].numpy(), "rays": rays}
+        if want_colour:
+            out["rgb"] = self._colour(out, items)
+        return out
+
+    def _colour(self, hit: dict, items) -> np.ndarray:
+        t = hit["t"].ravel()
+        rays = hit["rays"]
+        hits = np.isfinite(t)
+        # group hits by geometry with one radix sort (ids are small), then work on contiguous segments
+        small = np.where(hits, hit["gid"].ravel(), len(items)).astype(np.uint8 if len(items) < 255 else np.uint16)
+        order = np.argsort(small, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(small, minlength=len(items) + 1))])
+        n_hit = int(bounds[len(items)])
+        idx = order[:n_hit]
+        P = rays[idx, 3:] * t[idx, None]  # rays share one origin: the camera centre
+        P += rays[0, :3]
+        shade = hit["n"].reshape(-1, 3)[idx] @ LIGHT.astype(np.float32)
+        np.abs(shade, out=shade)
+        shade *= 0.2
+        shade += 0.8
+        out = np.empty((n_hit, 3), dtype=np.float32)
+        for g, (body, pose) in items.items():
+            seg = slice(int(bounds[g]), int(bounds[g + 1]))
+            if seg.start == seg.stop:
+                continue
+            if body.rigid:
+                p = P[seg]
+                p -= pose[:3, 3].astype(np.float32)
+                local = p @ pose[:3, :3].astype(np.float32)  # R^T (p - t), row-wise
+            else:  # barycentric interpolation of rest positions: the texture deforms with the cloth
+                sel = idx[seg]
+                tri = body.triangles[hit["prim"].ravel()[sel]]
+                uv = hit["uv"].reshape(-1, 2)[sel]
+                rest = body.rest_vertices if body.rest_vertices is not None else body.vertices
+                local = ((1 - uv.sum(1))[:, None] * rest[tri[:, 0]] + uv[:, :1] * rest[tri[:, 1]]
+                         + uv[:, 1:] * rest[tri[:, 2]])
+            out[seg] = body.texture(local)
+        out *= shade[:, None]
+        rgb = np.empty((t.size, 3), dtype=np.float32)
+        rgb[order[n_hit:]] = BACKGROUND
+        rgb[idx] = out
+        return rgb

@@ -1,0 +1,42 @@
+"""Ground-truth trajectories of the synthetic world, by the definitions in ``docs/ground_truth.md``.
+
+For the object points visible in the first frame: ``position(t)`` is their centroid moved by the
+object's true rigid motion, ``rotation(t)`` the object's rotation relative to t=0, both in the first
+frame's camera coordinates (OpenCV axes, metres); ``camera_pose(t) = T_first_from_t``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, se3_inverse
+
+
+def relative_motion(T_world_cam0: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) rigid motions ``M(t)`` in first-camera coordinates with ``p_c0(t) = M(t) p_c0(0)``.
+
+    ``M(t) = T_c0_w T_w_o(t) T_w_o(0)⁻¹ T_w_c0``.
+    """
+    T_c0_w = se3_inverse(T_world_cam0)
+    T_c0_o = T_c0_w @ T_world_obj
+    return T_c0_o @ se3_inverse(T_c0_o[0])
+
+
+def visible_points(depth0: np.ndarray, instance0: np.ndarray, instance_id: int, K: np.ndarray) -> np.ndarray:
+    """(N, 3) first-camera points of the object pixels with depth in the first frame."""
+    pts, valid = backproject_depth(depth0, K)
+    sel = valid & (instance0 == instance_id)
+    return pts[sel]
+
+
+def trajectory(T_world_cam: np.ndarray, T_world_obj: np.ndarray, centroid0: np.ndarray) -> dict[str, np.ndarray]:
+    """Ground truth for one clip: poses (T, 4, 4) of camera and object in the world, and the initial
+    centroid of the visible object points (first-camera coordinates).
+
+    Returns ``positions (T,3)``, ``rotvecs (T,3)``, ``quaternions (T,4, xyzw)``, ``camera_poses (T,4,4)``.
+    """
+    M = relative_motion(T_world_cam[0], T_world_obj)
+    R = M[:, :3, :3]
+    positions = np.einsum("tij,j->ti", R, centroid0) + M[:, :3, 3]
+    return {"positions": positions, "rotvecs": matrix_to_rotvec(R), "quaternions": matrix_to_quat(R),
+            "camera_poses": se3_inverse(T_world_cam[0]) @ T_world_cam}

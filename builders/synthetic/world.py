@@ -1,0 +1,257 @@
+"""A synthetic egocentric take: a textured room and table, objects, a hand, head motion, and a
+sequence of verb-driven manipulations with Ego-Exo4D-style descriptions. Everything is decided by
+the seed; :meth:`Take.render_frame` renders any video frame on demand.
+
+World: metres, z up, table top at z = 0, the wearer on the -y side looking at the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from egotraj_builders.synthetic import motion as mo
+from egotraj_builders.synthetic.render import Body, Frame, Renderer, Texture
+from egotraj_builders.synthetic.shapes import CATEGORIES, RIGID_CATEGORIES, _box, _cyl, build_mesh, towel_mesh
+from scipy.spatial.transform import Rotation
+
+from egotraj_data.geometry import intrinsics_matrix, se3
+
+PAPER_SCENARIOS = ("Cooking", "Bike Repair", "Health", "Music")
+OTHER_SCENARIOS = ("Soccer", "Basketball", "Dance", "Rock Climbing")
+HIDDEN = se3(np.eye(3), np.array([0.0, 0.0, -10.0]))  # where the hand waits, far below the floor
+
+TEMPLATES: dict[str, tuple[tuple[str, str], ...]] = {
+    "pick up": (("C picks up the {o} from the table with his right hand.", "pick up"),
+                ("C picks the {o} up.", "pick up"), ("C grabs the {o} from the table.", "grab")),
+    "lift": (("C lifts the {o}.", "lift"), ("C lifts the {o} with his left hand.", "lift"),
+             ("C raises the {o}.", "raise")),
+    "put down": (("C puts down the {o} on the table.", "put down"), ("C places the {o} on the table.", "place"),
+                 ("C sets the {o} down.", "set down")),
+    "move": (("C moves the {o} to the {side} of the table.", "move"), ("C shifts the {o} on the table.", "shift")),
+    "push": (("C pushes the {o} forward.", "push"), ("C pushes the {o} away from himself.", "push")),
+    "pull": (("C pulls the {o} towards himself.", "pull"), ("C drags the {o} closer.", "drag")),
+    "rotate": (("C rotates the {o}.", "rotate"), ("C turns the {o} around.", "turn")),
+    "flip": (("C flips the {o} over.", "flip"), ("C turns over the {o}.", "turn over")),
+    "pour": (("C pours water from the {o}.", "pour"), ("C tilts the {o} to pour.", "tilt")),
+    "stir": (("C stirs the soup with the {o}.", "stir"), ("C stirs the bowl with the {o}.", "stir")),
+    "shake": (("C shakes the {o}.", "shake"), ("C shakes the {o} in his hand.", "shake")),
+    "hand over": (("C hands over the {o} to the man X.", "hand over"), ("C gives the {o} to the woman Y.", "give")),
+    "open": (("C opens the lid of the pot.", "open"), ("C removes the lid from the pot.", "remove")),
+    "fold": (("C folds the {o}.", "fold"), ("C folds the {o} in half.", "fold")),
+}
+
+
+@dataclass
+class Action:
+    """One manipulation: ``verb`` (motion primitive), the body it moves, its span and its description."""
+
+    verb: str
+    body: str
+    object_name: str
+    rigid: bool
+    start_s: float
+    end_s: float
+    timestamp: float
+    text: str
+    verb_lemma: str
+
+
+@dataclass
+class TakeConfig:
+    """Parameters of a synthetic take. Sizes in pixels, times in seconds, amplitudes as named."""
+
+    width: int = 448
+    height: int = 448
+    fps: float = 30.0
+    focal_ratio: float = 0.7  # fx = fy = focal_ratio * width
+    supersample: int = 2
+    actions: int = 2
+    spacing_s: float = 5.0
+    distractors: tuple[int, int] = (1, 4)
+    hand_prob: float = 0.6
+    towel_prob: float = 0.2
+    head_rot_deg: float = 2.0
+    head_trans_cm: float = 1.5
+    threads: int = 1
+
+
+@dataclass
+class Take:
+    """A sampled take: bodies, per-frame world poses, camera poses and the actions."""
+
+    config: TakeConfig
+    seed: int
+    bodies: list[Body]
+    poses: dict[str, np.ndarray]  # body name -> (F, 4, 4) T_world_body per video frame
+    camera: np.ndarray  # (F, 4, 4) T_world_camera (OpenCV axes)
+    actions: list[Action]
+    towel_fold: np.ndarray | None = None  # (F,) fold fraction of the towel, if any
+    duration_s: float = 0.0
+    _renderer: Renderer | None = field(default=None, repr=False)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.camera)
+
+    @property
+    def K(self) -> np.ndarray:
+        c = self.config
+        f = c.focal_ratio * c.width
+        return intrinsics_matrix(f, f, (c.width - 1) / 2, (c.height - 1) / 2)
+
+    def body(self, name: str) -> Body:
+        return next(b for b in self.bodies if b.name == name)
+
+    def instance_table(self) -> list[dict]:
+        return [{"instance_id": b.instance_id, "name": b.name, "category": b.meta.get("category", b.name),
+                 "object_name": b.meta.get("object_name", b.name), "rigid": b.rigid,
+                 "static": b.meta.get("static", False)} for b in self.bodies]
+
+    def render_frame(self, i: int) -> Frame:
+        if self._renderer is None:
+            c = self.config
+            self._renderer = Renderer(self.K, c.width, c.height, ss=c.supersample, threads=c.threads)
+        items = [(b, self.poses[b.name][i]) for b in self.bodies]
+        verts = {}
+        if self.towel_fold is not None:
+            towel = next(b for b in self.bodies if not b.rigid)
+            verts[towel.name] = np.asarray(towel_mesh(towel.meta["size"], float(self.towel_fold[i])).vertices)
+        return self._renderer.render(items, self.camera[i], verts)
+
+
+def _static_bodies(rng: np.random.Generator) -> list[Body]:
+    room = _box(4.0, 4.0, 2.6, centre=(0, 0.6, -0.76))
+    room.triangles = type(room.triangles)(np.asarray(room.triangles)[:, ::-1])
+    table = _box(1.3, 0.9, 0.04, centre=(0, 0.15, -0.04))
+    out = [Body.from_mesh("room", 1, room, Texture.random(rng, (2, 6)), meta={"static": True}),
+           Body.from_mesh("table", 2, table, Texture.random(rng, (10, 30)), meta={"static": True})]
+    for k in range(int(rng.integers(2, 4))):  # books and boxes at the back: structure for registration
+        w, d, h = rng.uniform(0.08, 0.2), rng.uniform(0.08, 0.15), rng.uniform(0.05, 0.2)
+        c = (rng.uniform(-0.5, 0.5), rng.uniform(0.4, 0.55), 0.0)
+        out.append(Body.from_mesh(f"clutter{k}", 3 + k, _box(w, d, h, centre=c), Texture.random(rng, (15, 40)),
+                                  meta={"static": True}))
+    return out
+
+
+def _place(rng, occupied: list[tuple[np.ndarray, float]], radius: float) -> np.ndarray:
+    for _ in range(200):
+        xy = np.array([rng.uniform(-0.28, 0.28), rng.uniform(-0.02, 0.28)])
+        if all(np.linalg.norm(xy - c) > radius + r + 0.02 for c, r in occupied):
+            occupied.append((xy, radius))
+            return xy
+    occupied.append((xy, radius))
+    return xy
+
+
+def _pose_on_table(xy: np.ndarray, yaw: float) -> np.ndarray:
+    return se3(Rotation.from_euler("z", yaw).as_matrix(), np.array([xy[0], xy[1], 0.0]))
+
+
+def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool = True) -> Take:
+    """Sample a take (scene, motions, descriptions) deterministically from ``seed``."""
+    cfg = config or TakeConfig()
+    rng = np.random.default_rng(seed)
+    bodies = _static_bodies(rng)
+    next_id = 10
+    occupied: list[tuple[np.ndarray, float]] = []
+    init: dict[str, np.ndarray] = {b.name: np.eye(4) for b in bodies}
+
+    def add(category: str, object_name: str | None = None) -> Body:
+        nonlocal next_id
+        mesh, size = build_mesh(category, rng)
+        cat = CATEGORIES.get(category)
+        name = f"{category}{next_id}"
+        b = Body.from_mesh(name, next_id, mesh, Texture.random(rng, (30, 70)), rigid=cat.rigid if cat else True,
+                           meta={"category": category, "size": size[0] if category == "towel" else size,
+                                 "dims": size, "object_name": object_name or rng.choice(cat.names)})
+        if not b.rigid:
+            b.rest_vertices = b.vertices.copy()
+        next_id += 1
+        bodies.append(b)
+        xy = _place(rng, occupied, 0.5 * max(size[0], size[1]))
+        init[name] = _pose_on_table(xy, rng.uniform(-np.pi, np.pi))
+        return b
+
+    manip: list[Body] = [add(rng.choice(RIGID_CATEGORIES)) for _ in range(max(1, cfg.actions))]
+    for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
+        same = rng.random() < 0.5  # similar objects are where segmentation fails
+        add(manip[0].meta["category"] if same else rng.choice(RIGID_CATEGORIES))
+    towel = add("towel") if rng.random() < cfg.towel_prob else None
+    pot = lid = None
+    if rng.random() < 0.15 and allow_pot:
+        pot = add("pot")
+        lid_mesh, lid_size = build_mesh("lid", rng)
+        lid = Body.from_mesh(f"lid{next_id}", next_id, lid_mesh, Texture.random(rng, (30, 70)),
+                             meta={"category": "lid", "dims": lid_size, "object_name": "lid"})
+        next_id += 1
+        bodies.append(lid)
+        init[lid.name] = init[pot.name] @ se3(np.eye(3), np.array([0, 0, pot.meta["dims"][2]]))
+    hand = None
+    if rng.random() < cfg.hand_prob:
+        arm = _cyl(0.035, 0.45, z0=0.0, res=16)
+        arm.rotate(Rotation.from_euler("x", -np.radians(110)).as_matrix(), center=(0, 0, 0))
+        hand = Body.from_mesh("hand", 250, arm, Texture.random(rng, (20, 40)), meta={"category": "hand"})
+        hand.texture.base[:] = [0.78, 0.57, 0.45]
+        bodies.append(hand)
+        init["hand"] = HIDDEN
+
+    duration = 2.5 + cfg.spacing_s * (max(1, cfg.actions) - 1) + 2.5
+    F = round(duration * cfg.fps)
+    times = np.arange(F) / cfg.fps
+    poses = {b.name: np.tile(init[b.name], (F, 1, 1)) for b in bodies}
+    fold = np.zeros(F) if towel is not None else None
+    base_cam = mo.look_at(np.array([rng.uniform(-0.05, 0.05), -0.38, 0.42]),
+                          np.array([rng.uniform(-0.05, 0.05), 0.1, 0.0]))
+    camera = mo.head_motion(times, base_cam, rng, rot_deg=cfg.head_rot_deg, trans_cm=cfg.head_trans_cm)
+
+    actions: list[Action] = []
+    state = {b.name: "table" for b in manip}
+    for k in range(max(1, cfg.actions)):
+        ts = 2.5 + cfg.spacing_s * k + rng.uniform(-0.2, 0.2)
+        dur = rng.uniform(1.2, 2.0)
+        start = ts - dur / 2 + rng.uniform(-0.3, 0.3)
+        end = start + dur
+        if k == 0 and towel is not None and rng.random() < 0.5:
+            b, verb = towel, "fold"
+        elif k == 0 and lid is not None:
+            b, verb = lid, "open"
+        else:
+            live = [m for m in manip if state[m.name] != "gone"] or manip
+            held = [m for m in live if state[m.name] == "held"]
+            b = held[0] if held and rng.random() < 0.7 else live[int(rng.integers(len(live)))]
+            verbs = CATEGORIES[b.meta["category"]].verbs
+            if state[b.name] == "held":
+                verbs = tuple(v for v in (*verbs, "put down") if v in mo.ALLOWED_WHEN_HELD)
+            verb = str(rng.choice(verbs))
+            state[b.name] = mo.NEXT_STATE.get(verb, state[b.name])
+        sel = (times >= start) & (times <= end)
+        s = (times[sel] - start) / dur
+        after = times > end
+        if verb == "fold":
+            fold[sel] = mo.ease(s)
+            fold[after] = 1.0
+        else:
+            start_pose = poses[b.name][int(np.searchsorted(times, start))]
+            height = float(start_pose[2, 3])
+            prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=height)
+            poses[b.name][sel] = prim.poses(start_pose, s)
+            poses[b.name][after] = prim.poses(start_pose, np.array([1.0]))[0]
+        if hand is not None:
+            window = (times >= start - 0.3) & (times <= end + 0.3)
+            idx0 = int(np.searchsorted(times, start))
+            grasp = _grasp_offset(poses[b.name][idx0], b.meta.get("dims", (0.1, 0.1, 0.05)))
+            poses["hand"][window] = poses[b.name][window] @ grasp
+        template, lemma = TEMPLATES[verb][int(rng.integers(len(TEMPLATES[verb])))]
+        side = "left" if rng.random() < 0.5 else "right"
+        text = template.format(o=b.meta["object_name"], side=side)
+        actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(end), float(ts),
+                              text, lemma))
+    return Take(cfg, seed, bodies, poses, camera, actions, fold, duration)
+
+
+def _grasp_offset(obj_pose: np.ndarray, dims) -> np.ndarray:
+    """Object-frame pose of the hand: palm on the wearer's side of the object, arm toward the camera."""
+    w, d, h = dims
+    world_hand = se3(np.eye(3), obj_pose[:3, 3] + [0.0, -(max(w, d) / 2 + 0.03), 0.6 * h])
+    return np.linalg.inv(obj_pose) @ world_hand
