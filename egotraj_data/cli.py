@@ -34,6 +34,8 @@ COMMANDS: tuple[Command, ...] = (
             "egotraj_data.cli:args_schema"),
     Command("synth", "write synthetic raw data in the Ego-Exo4D / HOT3D layouts, or one clip directory",
             "egotraj_builders.synthetic.cli:run", "egotraj_builders.synthetic.cli:add_args", extra="build"),
+    Command("extract", "extract a 6DoF object trajectory from one clip directory",
+            "egotraj_builders.extract_cli:run", "egotraj_builders.extract_cli:add_args", extra="build"),
 )
 
 
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         return _missing_extra(cmd, e)
     try:
         return int(fn(args) or 0)
-    except (EgoTrajError, FileNotFoundError, ValueError) as e:
+    except (EgoTrajError, FileNotFoundError, ValueError, KeyError, TypeError) as e:
         print(f"egotraj {cmd.name}: error: {e}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,53 @@
+"""Extraction speed: per-stage seconds per frame, and the pipeline's overhead over its raw stage calls.
+
+The overhead is (wall time of ``extract``) / (sum of the stage timings it records); the target is
+<= 1.15x. Run: ``python benchmarks/extraction_speed.py [--size 448] [--clips 3]`` (one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+from egotraj_builders.clip import read_clip
+from egotraj_builders.config import load_config
+from egotraj_builders.pipeline import extract
+from egotraj_builders.synthetic.clip_layout import write_clip
+from egotraj_builders.synthetic.world import TakeConfig
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--size", type=int, default=448)
+    ap.add_argument("--clips", type=int, default=3)
+    ap.add_argument("--preset", default="egotraj")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="egotraj-speed-"))
+    stages: dict[str, list[float]] = {}
+    walls, sums, frames = [], [], 0
+    for seed in range(args.clips):
+        d = work / f"clip{seed}"
+        write_clip(d, 100 + seed, TakeConfig(width=args.size, height=args.size), progress=False)
+        clip = read_clip(d)
+        t0 = time.perf_counter()
+        res = extract(clip, load_config(args.preset))
+        walls.append(time.perf_counter() - t0)
+        sums.append(sum(res.timings.values()))
+        frames += clip.n_frames
+        for k, v in res.timings.items():
+            stages.setdefault(k, []).append(v)
+    print(f"{args.clips} clips, {frames} frames at {args.size}², preset {args.preset}, one core")
+    for k, v in stages.items():
+        print(f"  {k:<10}{sum(v) / frames:8.3f} s/frame")
+    print(f"  {'total':<10}{sum(walls) / frames:8.3f} s/frame")
+    print(f"pipeline overhead over raw stage calls: {np.sum(walls) / np.sum(sums):.3f}x")
+
+
+if __name__ == "__main__":
+    main()

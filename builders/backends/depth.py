@@ -1,0 +1,85 @@
+"""Depth backends: the sensor's depth, the synthetic oracle (exact or monocular-like), Depth Anything."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class SensorDepth:
+    """Depth that came with the clip (``depth/``): metres, NaN where there is no measurement."""
+
+    def __init__(self):
+        pass
+
+    def estimate(self, clip) -> np.ndarray:
+        if clip.depth is None:
+            raise ValueError(f"{clip.root}: depth backend 'sensor' needs depth/ frames; use depth_anything")
+        return clip.depth
+
+
+class OracleDepth:
+    """Synthetic ground-truth depth, optionally with the monocular-like error model at ``noise_level``.
+
+    Reads ``clip.extras["gt_depth"]`` when a builder put the sidecar's depth there, else the clip's
+    own (exact) ``depth/``. ``noise_level=0.02`` is the benchmark's "noisy" setting.
+    """
+
+    def __init__(self, *, noise_level: float = 0.0, seed: int = 0):
+        self.noise_level, self.seed = float(noise_level), int(seed)
+
+    def estimate(self, clip) -> np.ndarray:
+        from egotraj_builders.synthetic.noise import MonocularDepthNoise
+
+        depth = clip.extras.get("gt_depth", clip.depth)
+        if depth is None:
+            raise ValueError("depth backend 'oracle' needs the synthetic ground truth (depth/ or the sidecar)")
+        if self.noise_level <= 0:
+            return depth
+        noise = MonocularDepthNoise(self.noise_level, depth.shape[1:], self.seed)
+        frames = clip.frames if clip.frames is not None else np.arange(len(depth))
+        out = np.stack([noise.apply(np.nan_to_num(d, nan=0.0), int(i)) for d, i in zip(depth, frames)])
+        out[out <= 0] = np.nan
+        return out
+
+
+class DepthAnythingDepth:
+    """Monocular metric depth with Depth Anything (``DepthAnythingForDepthEstimation`` in transformers).
+
+    Args:
+        model: a local path or Hub id of a *metric* checkpoint, e.g.
+            ``depth-anything/Depth-Anything-V2-Metric-Indoor-Small-hf``; nothing is downloaded in tests.
+        device: torch device.
+        batch_size: frames per forward pass.
+    """
+
+    def __init__(self, *, model: str | None = None, device: str = "cpu", batch_size: int = 8):
+        if not model:
+            raise ValueError("depth backend 'depth_anything' needs model=<path or Hub id of a metric "
+                             "Depth Anything checkpoint> (set it in --backends or EGOTRAJ_DEPTH_MODEL)")
+        self.model_id, self.device, self.batch_size = model, device, int(batch_size)
+        self._model = self._processor = None
+
+    def _load(self):
+        if self._model is None:
+            from transformers import AutoImageProcessor, AutoModelForDepthEstimation
+
+            self._processor = AutoImageProcessor.from_pretrained(self.model_id)
+            self._model = AutoModelForDepthEstimation.from_pretrained(self.model_id).to(self.device).eval()
+        return self._model, self._processor
+
+    def estimate(self, clip) -> np.ndarray:
+        import torch
+
+        model, proc = self._load()
+        H, W = clip.rgb.shape[1:3]
+        out = []
+        for i in range(0, clip.n_frames, self.batch_size):
+            batch = [f for f in clip.rgb[i : i + self.batch_size]]
+            inputs = proc(images=batch, return_tensors="pt").to(self.device)
+            with torch.no_grad():
+                pred = model(**inputs).predicted_depth  # (B, h, w), metres for metric checkpoints
+            pred = torch.nn.functional.interpolate(pred[:, None], size=(H, W), mode="bilinear", align_corners=False)
+            out.append(pred[:, 0].float().cpu().numpy())
+        depth = np.concatenate(out).astype(np.float32)
+        depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+        return depth

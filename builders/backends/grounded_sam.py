@@ -1,0 +1,78 @@
+"""Open-vocabulary segmentation: Grounding DINO boxes for the object name, SAM masks for each box.
+
+Among the candidates, the paper keeps the one with the highest IoU against the hand-interacted
+object box of a hand-object detector; give that box as ``interaction_box`` (``meta.json`` or a
+builder's extras). Without it, the detector's most confident box wins. The clip is dropped by
+curation when the chosen candidate's detection score is under 0.3 (the paper's threshold).
+
+Users supply the weights (local paths or Hub ids, e.g. ``IDEA-Research/grounding-dino-tiny`` and
+``facebook/sam-vit-base``); tests build tiny random models from configs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from egotraj_builders.backends.segment import Segmentation, box_iou
+
+
+class GroundedSamSegmenter:
+    def __init__(self, *, detector: str | None = None, segmenter: str | None = None, box_threshold: float = 0.25,
+                 text_threshold: float = 0.25, device: str = "cpu"):
+        if not detector or not segmenter:
+            raise ValueError("segmentation 'grounded_sam' needs detector=<Grounding DINO path or Hub id> and "
+                             "segmenter=<SAM path or Hub id> (set them in --backends)")
+        self.detector_id, self.segmenter_id = detector, segmenter
+        self.box_threshold, self.text_threshold, self.device = box_threshold, text_threshold, device
+        self._models = None
+
+    def _load(self):
+        if self._models is None:
+            from transformers import GroundingDinoForObjectDetection, GroundingDinoProcessor, SamModel, SamProcessor
+
+            self._models = (GroundingDinoProcessor.from_pretrained(self.detector_id),
+                            GroundingDinoForObjectDetection.from_pretrained(self.detector_id).to(self.device).eval(),
+                            SamProcessor.from_pretrained(self.segmenter_id),
+                            SamModel.from_pretrained(self.segmenter_id).to(self.device).eval())
+        return self._models
+
+    def detect(self, image: np.ndarray, object_name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate boxes (K, 4) [x1, y1, x2, y2] pixels and scores (K,) for ``object_name``."""
+        import torch
+
+        dproc, det, _, _ = self._load()
+        prompt = object_name.strip().lower().rstrip(".") + "."
+        inputs = dproc(images=image, text=prompt, return_tensors="pt").to(self.device)
+        with torch.no_grad():
+            out = det(**inputs)
+        res = dproc.post_process_grounded_object_detection(
+            out, inputs["input_ids"], threshold=self.box_threshold, text_threshold=self.text_threshold,
+            target_sizes=[image.shape[:2]])[0]
+        return res["boxes"].cpu().numpy().reshape(-1, 4), res["scores"].cpu().numpy().reshape(-1)
+
+    def masks(self, image: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """(K, H, W) bool SAM masks, one per box prompt."""
+        import torch
+
+        _, _, sproc, sam = self._load()
+        inputs = sproc(images=image, input_boxes=[boxes.tolist()], return_tensors="pt").to(self.device)
+        with torch.no_grad():
+            out = sam(**inputs, multimask_output=False)
+        m = sproc.image_processor.post_process_masks(out.pred_masks.cpu(), inputs["original_sizes"].cpu(),
+                                                     inputs["reshaped_input_sizes"].cpu())[0]
+        return m[:, 0].numpy().astype(bool)
+
+    def segment(self, clip, object_name: str | None = None) -> Segmentation:
+        name = object_name or clip.meta.get("object")
+        if not name:
+            raise ValueError(f"{clip.root}: segmentation 'grounded_sam' needs the object name (--object)")
+        image = clip.rgb[0]
+        boxes, scores = self.detect(image, name)
+        if not len(boxes):
+            return Segmentation(np.zeros(image.shape[:2], bool), 0.0)
+        hand_box = clip.meta.get("interaction_box") or clip.extras.get("interaction_box")
+        if hand_box is not None:
+            best = int(np.argmax([box_iou(b, hand_box) for b in boxes]))
+        else:
+            best = int(np.argmax(scores))
+        mask = self.masks(image, boxes[best : best + 1])[0]
+        return Segmentation(mask, float(scores[best]), None, tuple(float(v) for v in boxes[best]))

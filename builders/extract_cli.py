@@ -1,0 +1,66 @@
+"""``egotraj extract CLIP_DIR``: one clip directory -> a trajectory JSON (first-frame camera, metres)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("clip_dir", type=Path, help="clip directory (rgb/, depth/, intrinsics.json, mask.png, meta.json)")
+    p.add_argument("--out", type=Path, default=None, help="output JSON (default: CLIP_DIR/trajectory.json)")
+    p.add_argument("--preset", default="egotraj", choices=("egotraj", "paper", "release"),
+                   help="registration parameters: ours (default), the paper's, or the official release's")
+    p.add_argument("--object", default=None, help="the manipulated object's name (else meta.json 'object')")
+    p.add_argument("--camera-poses", type=Path, default=None,
+                   help="known camera poses, JSON (T, 4, 4) T_first_from_t: skips registration")
+    p.add_argument("--backends", type=Path, default=None, help="YAML overriding stage backends and parameters")
+
+
+def _auto_overrides(clip, args) -> dict:
+    """Backends the inputs call for: a given mask -> oracle, no depth -> Depth Anything, poses -> given."""
+    over: dict = {}
+    if clip.mask is None:
+        if clip.meta.get("box"):
+            over["segment"] = {"backend": "grabcut"}
+        else:
+            over["segment"] = {"backend": "grounded_sam", "params": {
+                "detector": os.environ.get("EGOTRAJ_DETECTOR_MODEL"), "segmenter": os.environ.get("EGOTRAJ_SAM_MODEL")}}
+    if clip.depth is None:
+        over["depth"] = {"backend": "depth_anything", "params": {"model": os.environ.get("EGOTRAJ_DEPTH_MODEL")}}
+    if clip.camera_poses is not None:
+        over["camera"] = {"backend": "given"}
+    return over
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+    from egotraj_builders.clip import read_clip
+    from egotraj_builders.config import load_config
+    from egotraj_builders.pipeline import extract
+
+    clip = read_clip(args.clip_dir, camera_poses=args.camera_poses)
+    over = _auto_overrides(clip, args)
+    if args.backends:
+        import yaml
+
+        over.update(yaml.safe_load(args.backends.read_text()) or {})
+    cfg = load_config(args.preset, over)
+    res = extract(clip, cfg, object_name=args.object)
+    out = args.out or args.clip_dir / "trajectory.json"
+    doc = res.to_json(clip.frames if clip.frames is not None else np.arange(clip.n_frames))
+    doc.update(preset=args.preset, backends=cfg.backend_names(), params_hash=cfg.params_hash(),
+               timings_s=res.timings)
+    if res.dropped is not None:
+        print(f"egotraj extract: {args.clip_dir}: dropped at stage '{res.dropped.stage}': {res.dropped.reason}",
+              file=sys.stderr)
+        if res.positions is None:
+            return 4
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, out)
+    print(f"wrote {out} ({len(doc['frames'])} steps)")
+    return 0 if res.dropped is None else 4
