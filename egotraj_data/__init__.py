@@ -18,6 +18,7 @@ from egotraj_data.errors import (
     MissingExtraError,
     SchemaError,
 )
+from egotraj_data.loading import load, webdataset_pipeline
 from egotraj_data.schema import FIELDS, hf_features, validate
 
 __all__ = [
@@ -30,7 +31,9 @@ __all__ = [
     "__version__",
     "geometry",
     "hf_features",
+    "load",
     "metrics",
     "schema",
     "validate",
+    "webdataset_pipeline",
 ]

@@ -36,6 +36,14 @@ COMMANDS: tuple[Command, ...] = (
             "egotraj_builders.synthetic.cli:run", "egotraj_builders.synthetic.cli:add_args", extra="build"),
     Command("extract", "extract a 6DoF object trajectory from one clip directory",
             "egotraj_builders.extract_cli:run", "egotraj_builders.extract_cli:add_args", extra="build"),
+    Command("build", "build the dataset from raw Ego-Exo4D / HOT3D (resumable, parallel)",
+            "egotraj_builders.dataset_cli:run_build", "egotraj_builders.dataset_cli:args_build", extra="build"),
+    Command("stats", "print the dataset's Tab. 1 / Tab. 6 statistics and write the plots",
+            "egotraj_builders.dataset_cli:run_stats", "egotraj_builders.dataset_cli:args_stats", extra="build"),
+    Command("viz", "draw a sample's trajectory as 3D boxes on its first frame",
+            "egotraj_builders.dataset_cli:run_viz", "egotraj_builders.dataset_cli:args_viz", extra="build"),
+    Command("publish", "upload a built dataset to the Hugging Face Hub",
+            "egotraj_builders.dataset_cli:run_publish", "egotraj_builders.dataset_cli:args_publish", extra="build"),
 )
 
 

@@ -9,17 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, se3_inverse
+from egotraj_builders.stages.poses import relative_motion, trajectory_from_poses
+from egotraj_data.geometry import backproject_depth
 
-
-def relative_motion(T_world_cam0: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
-    """(T, 4, 4) rigid motions ``M(t)`` in first-camera coordinates with ``p_c0(t) = M(t) p_c0(0)``.
-
-    ``M(t) = T_c0_w T_w_o(t) T_w_o(0)⁻¹ T_w_c0``.
-    """
-    T_c0_w = se3_inverse(T_world_cam0)
-    T_c0_o = T_c0_w @ T_world_obj
-    return T_c0_o @ se3_inverse(T_c0_o[0])
+__all__ = ["relative_motion", "trajectory", "visible_points"]
 
 
 def visible_points(depth0: np.ndarray, instance0: np.ndarray, instance_id: int, K: np.ndarray) -> np.ndarray:
@@ -30,13 +23,5 @@ def visible_points(depth0: np.ndarray, instance0: np.ndarray, instance_id: int, 
 
 
 def trajectory(T_world_cam: np.ndarray, T_world_obj: np.ndarray, centroid0: np.ndarray) -> dict[str, np.ndarray]:
-    """Ground truth for one clip: poses (T, 4, 4) of camera and object in the world, and the initial
-    centroid of the visible object points (first-camera coordinates).
-
-    Returns ``positions (T,3)``, ``rotvecs (T,3)``, ``quaternions (T,4, xyzw)``, ``camera_poses (T,4,4)``.
-    """
-    M = relative_motion(T_world_cam[0], T_world_obj)
-    R = M[:, :3, :3]
-    positions = np.einsum("tij,j->ti", R, centroid0) + M[:, :3, 3]
-    return {"positions": positions, "rotvecs": matrix_to_rotvec(R), "quaternions": matrix_to_quat(R),
-            "camera_poses": se3_inverse(T_world_cam[0]) @ T_world_cam}
+    """Ground truth for one clip (see :func:`egotraj_builders.stages.poses.trajectory_from_poses`)."""
+    return trajectory_from_poses(T_world_cam, T_world_obj, centroid0)

@@ -1,0 +1,52 @@
+"""The dataset card (``DATASET/README.md``): YAML generated from the schema and the build, prose from
+the template in ``cards/``. Never hand-edited: ``egotraj build`` rewrites it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import yaml
+
+from egotraj_data import __version__, schema
+
+SOURCES = {"train": "Ego-Exo4D", "validation": "Ego-Exo4D", "test": "HOT3D"}
+
+
+def _template() -> str:
+    from importlib.resources import files
+
+    return files("egotraj_builders.cards").joinpath("egotraj.md").read_text()
+
+
+def card_yaml(splits: dict[str, dict]) -> dict:
+    n = sum(s["num_examples"] for s in splits.values())
+    size = "n<1K" if n < 1000 else "1K<n<10K" if n < 10_000 else "10K<n<100K" if n < 100_000 else "100K<n<1M"
+    return {
+        "license": "other", "license_name": "ego-exo4d-and-hot3d-derived",
+        "license_link": "https://ego-exo4d-data.org/", "pretty_name": "EgoTraj", "language": ["en"],
+        "task_categories": ["robotics"], "tags": ["webdataset", "egocentric", "6dof", "trajectories", "egotraj"],
+        "size_categories": [size],
+        "configs": [{"config_name": "default", "default": True,
+                     "data_files": [{"split": s, "path": f"data/{s}-*.tar"} for s in splits]}],
+        "dataset_info": {"features": schema.card_features_yaml(),
+                         "splits": [{"name": s, "num_bytes": int(v["num_bytes"]), "num_examples": int(v["num_examples"])}
+                                    for s, v in splits.items()]},
+    }
+
+
+def write_card(out: Path, splits: dict[str, dict]) -> Path:
+    stats = json.loads((out / "stats.json").read_text()) if (out / "stats.json").exists() else {}
+    rows = "\n".join(f"| {s} | {v['num_examples']} | {SOURCES.get(s, '')} |" for s, v in splits.items())
+    backends = ", ".join(sorted(stats.get("backends", []))) or "see each sample's `backends` field"
+    synthetic = stats.get("sources", {}).get("synthetic_sidecar", False)
+    note = ("**This build was made from the synthetic world shipped with `egotraj`** (raw data rendered in the "
+            "Ego-Exo4D and HOT3D layouts with exact ground truth), not from the real datasets." if synthetic else "")
+    text = _template().format(yaml=yaml.safe_dump(card_yaml(splits), sort_keys=False).strip(), version=__version__,
+                              split_rows=rows, schema_table=schema.table_markdown(), backends=backends,
+                              synthetic_note=note)
+    path = out / "README.md"
+    tmp = path.with_name("README.md.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path

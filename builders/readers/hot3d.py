@@ -1,0 +1,237 @@
+"""HOT3D readers: the HOT3D-Clips tar layout, and the full-sequence CSV layout (poses; images via VRS).
+
+Clips: ``clip_splits.json`` names the clips with ground truth (``train``); each
+``<split>_aria/clip-%06d.tar`` holds per-frame ``image_214-1.jpg``, ``cameras.json``
+(``T_world_from_camera``, calibration) and ``objects.json`` (``T_world_from_object``, modal masks as
+RLE). A clip yields 4-second windows; the manipulated object of a window is the one with the largest
+displacement (paper appendix). HOT3D has no descriptions: they come from the LLM backend (or, for
+the synthetic set, its sidecar). Quaternions are w-first here (``quaternion_wxyz``) and converted.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from egotraj_builders.clip import Clip
+from egotraj_builders.readers.common import ClipTask, Sidecar, safe_key
+from egotraj_data.errors import MissingExtraError
+from egotraj_data.geometry import quat_to_matrix, se3, wxyz_to_xyzw
+from egotraj_data.shards import iter_samples
+
+STREAM = "214-1"
+VIDEO_FPS = 30.0
+
+
+def pose_from_dict(d: dict) -> np.ndarray:
+    """``{"quaternion_wxyz", "translation_xyz"}`` -> 4x4 (w-first converted to the schema's xyzw)."""
+    q = wxyz_to_xyzw(np.asarray(d["quaternion_wxyz"], float))
+    return se3(quat_to_matrix(q / np.linalg.norm(q)), np.asarray(d["translation_xyz"], float))
+
+
+def rle_decode(rle: list[int], height: int, width: int) -> np.ndarray:
+    """HOT3D-Clips RLE: row-major ``[start, length, ...]`` with 1-based starts (``clip_util``)."""
+    flat = np.zeros(height * width, dtype=bool)
+    r = np.asarray(rle, dtype=np.int64)
+    for s, n in zip(r[0::2] - 1, r[1::2]):
+        flat[s : s + n] = True
+    return flat.reshape(height, width)
+
+
+def read_clip_tar(path: str | Path) -> list[dict]:
+    """Frames of a clip tar, in order: ``{"image": bytes, "cameras": dict, "objects": dict | None, "info": dict}``."""
+    frames = {}
+    for s in iter_samples(path):  # rejects absolute / '..' member names, never unpickles
+        if s["__key__"].startswith("__"):
+            continue
+        i = int(s["__key__"])
+        frames[i] = {"image": s.get(f"image_{STREAM}.jpg"), "cameras": json.loads(s["cameras.json"]),
+                     "objects": json.loads(s["objects.json"]) if "objects.json" in s else None,
+                     "info": json.loads(s.get("info.json", b"{}"))}
+    if not frames:
+        raise ValueError(f"{path}: no frames")
+    return [frames[i] for i in sorted(frames)]
+
+
+def object_tracks(frames: list[dict]) -> dict[str, np.ndarray]:
+    """BOP id -> (F, 4, 4) ``T_world_from_object`` (first instance), for objects posed in every frame."""
+    ids = set(frames[0]["objects"] or {})
+    for f in frames:
+        ids &= set(f["objects"] or {})
+    return {b: np.stack([pose_from_dict(f["objects"][b][0]["T_world_from_object"]) for f in frames]) for b in sorted(ids)}
+
+
+def manipulated_object(tracks: dict[str, np.ndarray]) -> tuple[str, float]:
+    """The object with the largest displacement from its initial position (paper appendix)."""
+    disp = {b: float(np.linalg.norm(T[:, :3, 3] - T[0, :3, 3], axis=1).max()) for b, T in tracks.items()}
+    best = max(disp, key=disp.get)
+    return best, disp[best]
+
+
+class Hot3DClipsReader:
+    def __init__(self, root: str | Path, *, window_s: float = 4.0, fps: float = 20.0, split: str = "test"):
+        self.root = Path(root)
+        self.window_s, self.fps, self.split = float(window_s), float(fps), split
+        if not (self.root / "clip_splits.json").exists():
+            raise FileNotFoundError(f"{self.root / 'clip_splits.json'}: missing (is this a HOT3D-Clips root?)")
+
+    def _split_generators(self) -> dict[str, list[ClipTask]]:
+        splits = json.loads((self.root / "clip_splits.json").read_text())
+        tasks = []
+        for device, ids in sorted(splits.get("train", {}).items()):  # the clips with object ground truth
+            for cid in ids:
+                tar = self.root / f"train_{device.lower()}" / f"clip-{int(cid):06d}.tar"
+                if tar.exists():
+                    tasks.extend(self._generate_examples(tar, int(cid)))
+        return {self.split: tasks}
+
+    def _generate_examples(self, tar: Path, cid: int):
+        frames = read_clip_tar(tar)
+        n = len(frames)
+        win = int(round(self.window_s * VIDEO_FPS))
+        count = max(1, n // win)
+        offset = (n - count * win) // 2
+        sidecar = self.root / "ground_truth" / f"clip-{cid:06d}"
+        seq = frames[0]["info"].get("sequence_id", f"clip{cid}")
+        for w in range(count):
+            a = offset + w * win
+            sub = frames[a : min(n, a + win)]
+            bop, disp = manipulated_object(object_tracks(sub))
+            name = sub[0]["objects"][bop][0].get("object_name", f"object_{bop}")
+            yield ClipTask(source="hot3d", split=self.split, key=safe_key("hot3d", f"{cid:06d}", f"{w:02d}"),
+                           take_uid=seq, take_name=f"clip-{cid:06d}", scenario="HOT3D", text="",
+                           timestamp=(a + len(sub) / 2) / VIDEO_FPS, start_s=a / VIDEO_FPS,
+                           end_s=(a + len(sub) - 1) / VIDEO_FPS, media=str(tar), object_name=name,
+                           sidecar=str(sidecar) if (sidecar / "gt.json").exists() else None,
+                           meta={"bop_id": bop, "displacement_m": disp, "clip_id": cid})
+
+    def load_clip(self, task: ClipTask) -> Clip:
+        import cv2
+
+        frames = read_clip_tar(task.media)
+        times = np.arange(task.start_s, task.end_s + 1e-9, 1.0 / self.fps)
+        idx = np.clip(np.round(times * VIDEO_FPS).astype(int), 0, len(frames) - 1)
+        rgb = np.stack([cv2.imdecode(np.frombuffer(frames[i]["image"], np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+                        for i in idx])
+        calib = frames[idx[0]]["cameras"][STREAM]["calibration"]
+        K, rgb = _intrinsics(calib, rgb)
+        bop = task.meta["bop_id"]
+        inst = frames[idx[0]]["objects"][bop][0]
+        m = inst.get("masks_modal", {}).get(STREAM)
+        mask = rle_decode(m["rle"], m["height"], m["width"]) if m else None
+        T_wc = np.stack([pose_from_dict(frames[i]["cameras"][STREAM]["T_world_from_camera"]) for i in idx])
+        T_wo = np.stack([pose_from_dict(frames[i]["objects"][bop][0]["T_world_from_object"]) for i in idx])
+        clip = Clip(np.ascontiguousarray(rgb), K, mask=mask, meta={"object": task.object_name, "fps": self.fps},
+                    frames=idx, extras={"times": times, "T_world_camera": T_wc, "T_world_object": T_wo})
+        if task.sidecar:
+            sc = Sidecar(task.sidecar)
+            clip.extras.update(sc.extras(idx, sc.gt["actions"][0]))
+        return clip
+
+
+def _intrinsics(calib: dict, rgb: np.ndarray):
+    kind = str(calib.get("projection_model_type", ""))
+    p = calib["projection_params"]
+    if kind.endswith("PINHOLE"):
+        fx, fy, cx, cy = p[:4]
+        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]), rgb
+    if kind.endswith("FISHEYE624"):
+        from egotraj_builders.readers.aria import scale_params, undistort
+
+        params = scale_params(p, rgb.shape[2] / calib["image_width"])
+        out = [undistort(f, params) for f in rgb]
+        return out[0][1], np.stack([o[0] for o in out])
+    raise ValueError(f"unsupported HOT3D camera model {kind!r}")
+
+
+# --------------------------------------------------------------------------- full-sequence CSV layout
+def read_pose_csv(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``dynamic_objects.csv`` / ``headset_trajectory.csv`` -> uid -> (timestamps ns (N,), T_world_x (N, 4, 4)).
+
+    Columns ``object_uid, timestamp[ns], t_wo_x[m], t_wo_y[m], t_wo_z[m], q_wo_w, q_wo_x, q_wo_y, q_wo_z``
+    (quaternion w-first, converted to the schema's xyzw).
+    """
+    rows: dict[str, list] = {}
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        need = {"object_uid", "timestamp[ns]", "t_wo_x[m]", "t_wo_y[m]", "t_wo_z[m]", "q_wo_w", "q_wo_x", "q_wo_y",
+                "q_wo_z"}
+        missing = need - set(reader.fieldnames or [])
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {sorted(missing)}")
+        for r in reader:
+            if r["t_wo_x[m]"] == "":
+                continue
+            rows.setdefault(r["object_uid"], []).append(
+                (int(r["timestamp[ns]"]), [float(r[k]) for k in ("t_wo_x[m]", "t_wo_y[m]", "t_wo_z[m]")],
+                 [float(r[k]) for k in ("q_wo_w", "q_wo_x", "q_wo_y", "q_wo_z")]))
+    out = {}
+    for uid, rs in rows.items():
+        rs.sort(key=lambda r: r[0])
+        ts = np.array([r[0] for r in rs], dtype=np.int64)
+        q = wxyz_to_xyzw(np.array([r[2] for r in rs]))
+        out[uid] = (ts, se3(quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True)), np.array([r[1] for r in rs])))
+    return out
+
+
+class Hot3DSequenceReader:
+    """A full HOT3D sequence folder (``P0003_c701bd11/``): poses from the CSVs, 4 s windows at 20 fps.
+
+    Images live in ``recording.vrs``; reading them needs ``pip install 'egotraj[aria]'`` (the ``vrs``
+    package). Window selection and trajectories use only the CSVs.
+    """
+
+    def __init__(self, seq_dir: str | Path, *, window_s: float = 4.0, fps: float = 20.0):
+        self.dir = Path(seq_dir)
+        self.window_s, self.fps = float(window_s), float(fps)
+        self.objects = read_pose_csv(self.dir / "dynamic_objects.csv")
+        headset = read_pose_csv(self.dir / "headset_trajectory.csv")
+        if len(headset) != 1:
+            raise ValueError(f"{self.dir / 'headset_trajectory.csv'}: expected one headset uid, got {len(headset)}")
+        self.headset_ts, self.headset = next(iter(headset.values()))
+
+    def windows(self) -> list[dict]:
+        """Non-overlapping 4 s windows: sample times (ns), headset poses, the manipulated object and its poses."""
+        t0, t1 = int(self.headset_ts[0]), int(self.headset_ts[-1])
+        step = int(1e9 / self.fps)
+        win = int(self.window_s * 1e9)
+        out = []
+        for start in range(t0, t1 - win + 1, win):
+            ts = np.arange(start, start + win, step)
+            tracks = {uid: _nearest(tsu, T, ts) for uid, (tsu, T) in self.objects.items()
+                      if tsu[0] <= ts[0] and tsu[-1] >= ts[-1]}
+            if not tracks:
+                continue
+            uid, disp = manipulated_object(tracks)
+            out.append({"timestamps_ns": ts, "T_world_device": _nearest(self.headset_ts, self.headset, ts),
+                        "object_uid": uid, "T_world_object": tracks[uid], "displacement_m": disp})
+        return out
+
+    def images(self, timestamps_ns: np.ndarray, stream: str = STREAM) -> np.ndarray:
+        """RGB frames (sensor orientation) nearest to ``timestamps_ns``, from ``recording.vrs`` via pyvrs.
+
+        Warning: VRS record times are the device clock, HOT3D's CSVs use TIME_CODE; without
+        projectaria-tools' time-domain mapping the two are aligned by their first samples. Untested
+        here (no VRS file or ``vrs`` wheel on the development machine).
+        """
+        try:
+            from pyvrs import SyncVRSReader  # the `vrs` distribution
+        except ImportError as e:
+            raise MissingExtraError("reading recording.vrs needs: pip install 'egotraj[aria]'") from e
+        reader = SyncVRSReader(str(self.dir / "recording.vrs"))
+        recs = reader.filtered_by_fields(stream_ids={stream}, record_types={"data"})
+        times = np.array([int(r.timestamp * 1e9) for r in recs], dtype=np.int64)
+        if not len(times):
+            raise ValueError(f"{self.dir / 'recording.vrs'}: no data records in stream {stream}")
+        times += int(self.headset_ts[0]) - int(times[0])
+        pick = np.clip(np.searchsorted(times, timestamps_ns), 0, len(times) - 1)
+        return np.stack([np.asarray(recs[int(i)].image_blocks[0]) for i in pick])
+
+
+def _nearest(ts: np.ndarray, T: np.ndarray, query: np.ndarray) -> np.ndarray:
+    i = np.clip(np.searchsorted(ts, query), 1, len(ts) - 1)
+    i -= (query - ts[i - 1]) < (ts[i] - query)
+    return T[i]

@@ -1,0 +1,1 @@
+"""Dataset card templates (``egotraj.md``), installed as ``egotraj_builders.cards``."""
