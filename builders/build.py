@@ -162,7 +162,9 @@ def process_task(task: ClipTask, root: str, work: str, cfg: BuildConfig) -> str:
 
     The same function runs in the local process pool and on Ray.
     """
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import open3d as o3d
+
+    o3d.utility.set_max_threads(1)  # one clip per core; multi-threaded reductions would break byte-identity
     out_dir = Path(work) / task.split
     out_dir.mkdir(parents=True, exist_ok=True)
     done, failed = out_dir / f"{task.key}.tar", out_dir / f"{task.key}.fail.json"

@@ -42,6 +42,9 @@ def run(args: argparse.Namespace) -> int:
     from egotraj_builders.config import load_config
     from egotraj_builders.pipeline import extract
 
+    import open3d as o3d
+
+    o3d.utility.set_max_threads(1)  # deterministic results (threaded reductions are not)
     clip = read_clip(args.clip_dir, camera_poses=args.camera_poses)
     over = _auto_overrides(clip, args)
     if args.backends:

@@ -16,7 +16,8 @@ from egotraj_builders.clip import Clip
 from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import CAMERA, DEPTH, RIGIDITY, SEGMENT, TRACK
 from egotraj_builders.stages import curate
-from egotraj_builders.stages.rotation import _cloud, minimal_bbox, refine_against_first, robust_kabsch
+from egotraj_builders.stages.clouds import make_cloud
+from egotraj_builders.stages.rotation import minimal_bbox, refine_against_first, robust_kabsch
 
 from egotraj_data.geometry import (
     backproject_depth,
@@ -282,10 +283,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         if len(pts0) < 4 or n0 < 3:
             res.dropped = curate.Drop("track", f"only {n0} tracked points with depth")
             return res
-        source = _cloud(pts0, rgb0).voxel_down_sample(cfg.refine_voxel)
-        import open3d as o3d
-
-        source.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * cfg.refine_max_dist, max_nn=30))
+        source = make_cloud(pts0, rgb0, voxel=cfg.refine_voxel, normal_radius=3 * cfg.refine_max_dist)
         M, qual = fit_motion(xyz, ok, source, clip, depth, poses, cfg, seg.dynamic, tracks.uv, tracks.visible)
         c0 = pts0.mean(0)
         res.positions = transform_points(M, c0[None])[:, 0]

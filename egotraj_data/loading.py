@@ -86,6 +86,23 @@ class EgoTrajDataset:
         return EgoTrajDataset(self.hf.select_columns(keep), decode_images=self.decode_images)
 
 
+def _cache_dir(root: Path) -> str | None:
+    """A content-addressed Arrow cache per build (keyed by the manifest's hash).
+
+    ``datasets`` keys the cache of a local folder by its name and file list, not by content, so a
+    dataset rebuilt in place would otherwise be served stale from the cache.
+    """
+    import hashlib
+
+    man = root / "manifest.json"
+    if not man.exists():
+        return None
+    from datasets import config
+
+    digest = hashlib.sha256(man.read_bytes()).hexdigest()[:16]
+    return str(Path(config.HF_DATASETS_CACHE) / "egotraj" / digest)
+
+
 def _hf_image_bytes(ds):
     """Keep image columns as raw bytes: we decode them ourselves (OpenCV when present)."""
     import datasets
@@ -109,7 +126,7 @@ def load(name_or_path: str | os.PathLike, split: str | None = None, *, streaming
     if verify_checksums:
         verify(root, SPLIT_ALIASES.get(split, split) if split else None)
     split = SPLIT_ALIASES.get(split, split) if split else None
-    ds = datasets.load_dataset(str(root), split=split, streaming=streaming)
+    ds = datasets.load_dataset(str(root), split=split, streaming=streaming, cache_dir=_cache_dir(root))
     if split is None:
         return {k: _wrap(v, streaming, decode_images) for k, v in ds.items()}
     return _wrap(ds, streaming, decode_images)

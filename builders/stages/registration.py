@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from egotraj_builders.stages.clouds import make_cloud
 from egotraj_data.geometry import backproject_depth
 
 
@@ -51,17 +52,11 @@ PRESETS = {
 def scene_cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, dynamic: np.ndarray | None,
                 voxel: float, trunc: float):
     """Coloured cloud of the static pixels of one frame, voxel-downsampled, with normals."""
-    import open3d as o3d
-
     pts, valid = backproject_depth(depth, K)
     valid &= pts[..., 2] < trunc
     if dynamic is not None:
         valid &= ~dynamic
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[valid]))
-    pc.colors = o3d.utility.Vector3dVector(rgb[valid].astype(np.float64) / 255.0)
-    pc = pc.voxel_down_sample(voxel)
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2.5 * voxel, max_nn=30))
-    return pc
+    return make_cloud(pts[valid], rgb[valid].astype(np.float64) / 255.0, voxel=voxel, normal_radius=2.5 * voxel)
 
 
 def global_registration(src, tgt, p: RegistrationParams) -> np.ndarray:
@@ -70,9 +65,10 @@ def global_registration(src, tgt, p: RegistrationParams) -> np.ndarray:
 
     reg = o3d.pipelines.registration
     feats = []
+    o3d.utility.random.seed(0)  # RANSAC: reproducible builds
     for pc in (src, tgt):
-        down = pc.voxel_down_sample(p.global_voxel)
-        down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * p.global_voxel, max_nn=30))
+        down = make_cloud(np.asarray(pc.points), np.asarray(pc.colors), voxel=p.global_voxel,
+                          normal_radius=2 * p.global_voxel)
         f = reg.compute_fpfh_feature(down, o3d.geometry.KDTreeSearchParamHybrid(radius=p.fpfh_radius, max_nn=100))
         feats.append((down, f))
     (s, fs), (t, ft) = feats

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from egotraj_builders.stages.clouds import make_cloud
 from egotraj_data.geometry import kabsch, se3
 
 
@@ -41,17 +42,6 @@ def robust_kabsch(src: np.ndarray, dst: np.ndarray, *, iters: int = 6, keep: flo
     return se3(R, t), inl
 
 
-def _cloud(points: np.ndarray, colors: np.ndarray | None = None, normals_radius: float | None = None):
-    import open3d as o3d
-
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, float)))
-    if colors is not None:
-        pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, float))
-    if normals_radius:
-        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normals_radius, max_nn=30))
-    return pc
-
-
 def refine_against_first(source, target_pts: np.ndarray, target_rgb: np.ndarray, init: np.ndarray, *,
                          max_dist: float = 0.01, kernel_k: float = 0.005, iterations: int = 30,
                          colored: bool = True, lambda_geometric: float = 0.968) -> tuple[np.ndarray, float, float]:
@@ -69,7 +59,7 @@ def refine_against_first(source, target_pts: np.ndarray, target_rgb: np.ndarray,
     reg = o3d.pipelines.registration
     if len(target_pts) < 10:
         return init, 0.0, float("nan")
-    target = _cloud(target_pts, target_rgb, normals_radius=3 * max_dist)
+    target = make_cloud(target_pts, target_rgb, normal_radius=3 * max_dist)
     crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=iterations)
     kernel = reg.TukeyLoss(k=kernel_k)
     try:
@@ -86,7 +76,7 @@ def refine_against_first(source, target_pts: np.ndarray, target_rgb: np.ndarray,
 
 def minimal_bbox(points: np.ndarray) -> np.ndarray:
     """(8, 3) corners of the minimal oriented bounding box of ``points`` (Open3D's minimal OBB)."""
-    pc = _cloud(points)
+    pc = make_cloud(points)
     if len(points) < 4:
         c = np.asarray(points, float).mean(0) if len(points) else np.zeros(3)
         return np.tile(c, (8, 1))

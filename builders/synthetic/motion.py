@@ -137,7 +137,7 @@ def sample_primitive(verb: str, size: tuple[float, float, float], rng: np.random
     if verb in ("pick up", "lift"):
         tilt = np.radians(rng.uniform(0, 12)) if verb == "pick up" else 0.0
         toward = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.08, -0.02), 0.0]) if verb == "pick up" else z
-        return Primitive(verb, toward, tilt_axis(), tilt, rng.uniform(0.12, 0.22), centre)
+        return Primitive(verb, toward, tilt_axis(), tilt, rng.uniform(0.06, 0.14), centre)  # stays in view
     if verb == "put down":
         return Primitive(verb, horiz() * rng.uniform(0.0, 0.06), tilt_axis(), 0.0, height, centre)
     if verb == "move":

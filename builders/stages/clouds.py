@@ -1,0 +1,40 @@
+"""Point-cloud helpers with deterministic output order (Open3D's voxel_down_sample is not:
+its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
+breaks byte-identical rebuilds)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def voxel_downsample(points: np.ndarray, colors: np.ndarray | None, voxel: float):
+    """Mean point (and colour) per voxel of size ``voxel`` metres, ordered by voxel index."""
+    p = np.asarray(points, dtype=np.float64)
+    if not len(p):
+        return p.reshape(0, 3), None if colors is None else np.zeros((0, 3))
+    k = np.floor(p / voxel).astype(np.int64)
+    k -= k.min(0)
+    span = k.max(0) + 1
+    key = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
+    uniq, inv = np.unique(key, return_inverse=True)
+    n = np.bincount(inv, minlength=len(uniq)).astype(np.float64)[:, None]
+    mean = np.stack([np.bincount(inv, p[:, d], len(uniq)) for d in range(3)], 1) / n
+    if colors is None:
+        return mean, None
+    c = np.asarray(colors, dtype=np.float64)
+    return mean, np.stack([np.bincount(inv, c[:, d], len(uniq)) for d in range(3)], 1) / n
+
+
+def make_cloud(points: np.ndarray, colors: np.ndarray | None = None, *, voxel: float | None = None,
+               normal_radius: float | None = None):
+    """An Open3D cloud, optionally voxel-downsampled (deterministically) and with normals."""
+    import open3d as o3d
+
+    if voxel:
+        points, colors = voxel_downsample(points, colors, voxel)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    if colors is not None:
+        pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, dtype=np.float64))
+    if normal_radius:
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30))
+    return pc
