@@ -10,7 +10,7 @@ export HF_DATASETS_OFFLINE := 1
 export TRANSFORMERS_OFFLINE := 1
 export HF_HUB_DISABLE_TELEMETRY := 1
 
-.PHONY: venv test lint bench clean sysdeps
+.PHONY: venv test lint bench clean sysdeps demo
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,17 @@ test: venv
 
 lint: venv
 	$(VENV)/bin/ruff check egotraj_data builders models tests benchmarks
+
+# The main job on the embedded default: synthetic raw Ego-Exo4D + HOT3D -> ./egotraj -> load_dataset -> stats.
+demo: venv
+	rm -rf demo_raw egotraj
+	$(VENV)/bin/egotraj synth egoexo4d --out demo_raw/egoexo4d --takes 6 --size 224 --seed 0 --threads 2
+	$(VENV)/bin/egotraj synth hot3d --out demo_raw/hot3d --clips 4 --size 224 --seed 0 --threads 2
+	$(VENV)/bin/egotraj build all --egoexo4d demo_raw/egoexo4d --hot3d demo_raw/hot3d --out egotraj --workers 2 --shard-size 50
+	$(PY) -c "from datasets import load_dataset; print(load_dataset('egotraj', download_mode='force_redownload'))"
+	$(VENV)/bin/egotraj stats egotraj
+	$(VENV)/bin/egotraj viz egotraj --out egotraj/plots/viz_test0.png \
+	  --key $$($(PY) -c "import egotraj_data; print(egotraj_data.load('egotraj', split='test')[0]['key'])")
 
 bench: venv
 	$(PY) benchmarks/tokenizer.py

@@ -15,9 +15,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from egotraj_builders.readers.common import ClipTask
 from tqdm import tqdm
 
-from egotraj_builders.readers.common import ClipTask
 from egotraj_data.records import encode_member, to_sample
 from egotraj_data.shards import iter_samples
 

@@ -22,7 +22,6 @@ def args_build(p: argparse.ArgumentParser) -> None:
 
 def run_build(args: argparse.Namespace) -> int:
     import yaml
-
     from egotraj_builders.build import BuildConfig, build
 
     if args.source == "all":
@@ -77,6 +76,7 @@ def args_viz(p: argparse.ArgumentParser) -> None:
 
 def run_viz(args: argparse.Namespace) -> int:
     from egotraj_builders.viz import draw
+
     from egotraj_data.records import from_sample
     from egotraj_data.shards import iter_samples
 

@@ -38,11 +38,10 @@ def _auto_overrides(clip, args) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+    import open3d as o3d
     from egotraj_builders.clip import read_clip
     from egotraj_builders.config import load_config
     from egotraj_builders.pipeline import extract
-
-    import open3d as o3d
 
     o3d.utility.set_max_threads(1)  # deterministic results (threaded reductions are not)
     clip = read_clip(args.clip_dir, camera_poses=args.camera_poses)

@@ -15,7 +15,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 from egotraj_builders.clip import Clip
 from egotraj_builders.readers.common import ClipTask, Sidecar, as_bool, safe_key
 

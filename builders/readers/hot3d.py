@@ -15,9 +15,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 from egotraj_builders.clip import Clip
 from egotraj_builders.readers.common import ClipTask, Sidecar, safe_key
+
 from egotraj_data.errors import MissingExtraError
 from egotraj_data.geometry import quat_to_matrix, se3, wxyz_to_xyzw
 from egotraj_data.shards import iter_samples

@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from egotraj_builders.stages.clouds import make_cloud
+
 from egotraj_data.geometry import backproject_depth
 
 

@@ -9,8 +9,8 @@ initial centroid ``c0``.
 from __future__ import annotations
 
 import numpy as np
-
 from egotraj_builders.stages.clouds import make_cloud
+
 from egotraj_data.geometry import kabsch, se3
 
 

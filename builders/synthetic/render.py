@@ -153,12 +153,14 @@ class Renderer:
         import open3d as o3d
 
         h, w, ss = self.height, self.width, self.ss
-        t = sub["t"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
-        gid = sub["gid"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
-        prim = sub["prim"].reshape(h, ss, w, ss).transpose(0, 2, 1, 3).reshape(h * w, ss * ss)
-        same = (gid == gid[:, :1]).all(1) & (prim == prim[:, :1]).all(1) & np.isfinite(t).all(1)
+        t = sub["t"].reshape(h, ss, w, ss)
+        gid = sub["gid"].reshape(h, ss, w, ss)
+        prim = sub["prim"].reshape(h, ss, w, ss)
+        same = ((gid == gid[:, :1, :, :1]).all(axis=(1, 3)) & (prim == prim[:, :1, :, :1]).all(axis=(1, 3))
+                & np.isfinite(t).all(axis=(1, 3))).ravel()
         with np.errstate(divide="ignore"):
-            depth = np.where(same, 1.0 / (1.0 / t).mean(1), np.nan)
+            depth = np.where(same, 1.0 / (1.0 / t).mean(axis=(1, 3)).ravel(), np.nan)
+        gid = gid[:, 0, :, 0].reshape(-1, 1)
         out_gid = np.where(same, gid[:, 0], -1)
         rest = np.flatnonzero(~same)
         if rest.size:

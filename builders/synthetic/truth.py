@@ -8,8 +8,8 @@ frame's camera coordinates (OpenCV axes, metres); ``camera_pose(t) = T_first_fro
 from __future__ import annotations
 
 import numpy as np
-
 from egotraj_builders.stages.poses import relative_motion, trajectory_from_poses
+
 from egotraj_data.geometry import backproject_depth
 
 __all__ = ["relative_motion", "trajectory", "visible_points"]

@@ -23,16 +23,17 @@ import pytest
 
 pytest.importorskip("open3d", reason="install egotraj[build]")
 
-import egotraj_data  # noqa: E402
-from egotraj_builders.build import BuildConfig, build  # noqa: E402
-from egotraj_builders.readers.egoexo4d import EgoExo4DReader  # noqa: E402
-from egotraj_builders.readers.hot3d import Hot3DClipsReader, read_pose_csv  # noqa: E402
-from egotraj_builders.stages.poses import trajectory_from_poses  # noqa: E402
-from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d  # noqa: E402
-from egotraj_builders.synthetic.hot3d_layout import write_hot3d  # noqa: E402
-from egotraj_builders.synthetic.world import TakeConfig  # noqa: E402
-from egotraj_data.records import from_sample  # noqa: E402
-from egotraj_data.shards import ShardError, iter_samples  # noqa: E402
+from egotraj_builders.build import BuildConfig, build
+from egotraj_builders.readers.egoexo4d import EgoExo4DReader
+from egotraj_builders.readers.hot3d import Hot3DClipsReader, read_pose_csv
+from egotraj_builders.stages.poses import trajectory_from_poses
+from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d
+from egotraj_builders.synthetic.hot3d_layout import write_hot3d
+from egotraj_builders.synthetic.world import TakeConfig
+
+import egotraj_data
+from egotraj_data.records import from_sample
+from egotraj_data.shards import ShardError, iter_samples
 
 SMALL = TakeConfig(width=128, height=128, actions=2, spacing_s=4.5)
 CFG = BuildConfig(shard_maxcount=2)
@@ -301,7 +302,7 @@ class _MockHub:
                 self.end_headers()
                 self.wfile.write(b)
 
-            def do_POST(self):  # noqa: N802
+            def do_POST(self):
                 body = self.rfile.read(int(self.headers.get("Content-Length") or 0))
                 hub.calls.append((self.path, body))
                 base = f"http://127.0.0.1:{self.server.server_address[1]}"
@@ -318,7 +319,7 @@ class _MockHub:
                                             "commitOid": "a" * 40})
                 return self._send(404, {"error": self.path})
 
-            def do_GET(self):  # noqa: N802
+            def do_GET(self):
                 hub.calls.append((self.path, b""))
                 self._send(404, {"error": self.path})
 
