@@ -106,9 +106,8 @@ class _Wds(__import__("torch").utils.data.IterableDataset):
     def __iter__(self):
         import egotraj_data
 
-        p = egotraj_data.webdataset_pipeline(self.root, split="train", verify_checksums=False)
-        for r in p:
-            yield r if self.columns is None else {k: r[k] for k in self.columns}
+        fields = None if self.columns is None else [c for c in self.columns if c != "key"]
+        yield from egotraj_data.webdataset_pipeline(self.root, split="train", verify_checksums=False, fields=fields)
 
 
 def main() -> None:
@@ -138,9 +137,9 @@ def main() -> None:
             for i in range(0, n, 64):
                 ds.batch(i, min(n, i + 64))
             rows.append((kind + " batched(64)", 0, rows[-2][2], n / (time.perf_counter() - t0), float("nan")))
-        s = egotraj_data.load(root, split="train", streaming=True)
-        rows.append((kind + " streaming", 0, rows[-1][2] if not traj_only else rows[-3][2],
-                     rate(lambda: iter(s), n), float("nan")))
+        s = egotraj_data.load(root, split="train", streaming=True, fields=TRAJ if traj_only else None)
+        one_proc_bare = next(r[2] for r in rows if r[0] == kind and r[1] == 0)
+        rows.append((kind + " streaming", 0, one_proc_bare, rate(lambda: iter(s), n), float("nan")))
     print(f"{n} samples, samples/s (ratio to bare decode in the same configuration)")
     print(f"{'fields':<22}{'workers':>8}{'bare':>9}{'load()':>16}{'webdataset':>16}")
     for kind, wk, b, a, w in rows:

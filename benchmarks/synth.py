@@ -23,7 +23,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     args = ap.parse_args()
     cv2.setNumThreads(1)
-    for ss in (2, 1):
+    for ss in (4, 2, 1):
         times, enc = [], []
         for seed in (2, 7):
             take = sample_take(seed, TakeConfig(width=args.size, height=args.size, supersample=ss, threads=1))
@@ -37,7 +37,7 @@ def main() -> None:
                 t2 = time.perf_counter()
                 times.append(t2 - t0)
                 enc.append(t2 - t1)
-        print(f"{args.size}² supersample {ss}x{ss}: {np.mean(times):.3f} s/frame "
+        print(f"{args.size}² {ss} colour sample(s)/pixel: {np.mean(times):.3f} s/frame "
               f"(JPEG {np.mean(enc) * 1e3:.1f} ms), one core")
 
 

@@ -114,11 +114,13 @@ def _hf_image_bytes(ds):
 
 
 def load(name_or_path: str | os.PathLike, split: str | None = None, *, streaming: bool = False,
-         verify_checksums: bool = True, decode_images: bool = True, revision: str | None = None):
+         verify_checksums: bool = True, decode_images: bool = True, revision: str | None = None,
+         fields: list[str] | None = None):
     """Load EgoTraj (a local directory or a Hub repo id) with ``datasets``; records in schema types.
 
     Returns an :class:`EgoTrajDataset` (map-style) or, with ``streaming=True``, an iterable of
-    records. ``split=None`` returns a dict of splits.
+    records. ``split=None`` returns a dict of splits. ``fields`` restricts the columns read (and
+    decoded), e.g. ``["positions", "rotvecs", "quaternions"]`` for trajectory-only work.
     """
     import datasets
 
@@ -127,12 +129,15 @@ def load(name_or_path: str | os.PathLike, split: str | None = None, *, streaming
         verify(root, SPLIT_ALIASES.get(split, split) if split else None)
     split = SPLIT_ALIASES.get(split, split) if split else None
     ds = datasets.load_dataset(str(root), split=split, streaming=streaming, cache_dir=_cache_dir(root))
+    keep = _members_for(fields)
     if split is None:
-        return {k: _wrap(v, streaming, decode_images) for k, v in ds.items()}
-    return _wrap(ds, streaming, decode_images)
+        return {k: _wrap(v, streaming, decode_images, keep) for k, v in ds.items()}
+    return _wrap(ds, streaming, decode_images, keep)
 
 
-def _wrap(ds, streaming: bool, decode_images: bool):
+def _wrap(ds, streaming: bool, decode_images: bool, keep: set[str] | None = None):
+    if keep is not None:
+        ds = ds.select_columns([c for c in ds.column_names if c in keep or c == "meta.json"])
     ds = _hf_image_bytes(ds)
     if streaming:
         return EgoTrajStream(ds, decode_images=decode_images)
@@ -157,10 +162,24 @@ class EgoTrajStream:
         return EgoTrajStream(self.hf.shuffle(seed=seed, buffer_size=buffer_size), decode_images=self.decode_images)
 
 
+def _members_for(fields: list[str] | None) -> set[str] | None:
+    if fields is None:
+        return None
+    from egotraj_data.schema import FIELDS_BY_NAME, member_name
+
+    unknown = [f for f in fields if f not in FIELDS_BY_NAME]
+    if unknown:
+        raise KeyError(f"unknown field(s) {unknown}; see `egotraj schema`")
+    return {"__key__"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}
+
+
 def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *, shuffle: int | bool = False,
                         seed: int = 0, decode_images: bool = True, verify_checksums: bool = True,
-                        resampled: bool = False):
+                        resampled: bool = False, fields: list[str] | None = None):
     """A plain ``webdataset`` pipeline of records: shard shuffling, node and worker splitting, no pickles.
+
+    ``fields`` (schema names, e.g. ``["positions", "rotvecs"]``) decodes only those members, which is
+    what trajectory-only training wants: images are then never decoded.
 
     Use with ``torch.utils.data.DataLoader(pipeline, batch_size=None, num_workers=N)`` or batch inside
     with ``.batched(n)``.
@@ -182,8 +201,12 @@ def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *
     stages += [wds.split_by_node, wds.split_by_worker, expand]
     if shuffle:
         stages.append(wds.shuffle(int(shuffle) if shuffle is not True else 1000, seed=seed))
+    keep = _members_for(fields)
+
     def decode(src):  # a plain generator: wds.map would copy __key__ back into the record
         for s in src:
+            if keep is not None:
+                s = {k: v for k, v in s.items() if k in keep}
             yield from_sample(s, decode_images=decode_images)
 
     stages.append(decode)

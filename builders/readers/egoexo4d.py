@@ -63,7 +63,7 @@ class EgoExo4DReader:
         return out
 
     def _generate_examples(self, split: str, ann: dict, takes: dict):
-        for take_uid, annotations in sorted(ann.get("annotations", {}).items()):
+        for take_uid, take_anns in sorted(ann.get("annotations", {}).items()):
             take = takes.get(take_uid)
             if take is None or take.get("parent_task_name") not in self.scenarios:
                 continue
@@ -74,10 +74,10 @@ class EgoExo4DReader:
             if not calib.exists():
                 calib = take_dir / "trajectory" / "online_calibration.jsonl"
             sidecar = self.root / "ground_truth" / take["take_name"]
-            for a in annotations:
+            for a in take_anns:
                 if as_bool(a.get("rejected", False)):
                     continue
-                for i, d in enumerate(a.get("descriptions", [])):
+                for d in a.get("descriptions", []):
                     subject = d.get("subject", d.get("narration_subject"))
                     if subject != "C":
                         continue

@@ -17,7 +17,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
             q.add_argument(count, dest="count", type=int, default=4, help="how many (default 4)")
         q.add_argument("--seed", type=int, default=0, help="random seed (outputs are byte-identical per seed)")
         q.add_argument("--size", type=int, default=448, help="square image size in pixels (default 448)")
-        q.add_argument("--supersample", type=int, default=2, help="colour rays per pixel and axis (default 2)")
+        q.add_argument("--supersample", type=int, default=2,
+                       help="colour samples per pixel: 1, 2 (diagonal pair, default) or a square (4 = 2x2 grid)")
         q.add_argument("--head-motion", type=float, default=1.0,
                        help="scale of the head motion (1 = ~2 deg / 1.5 cm; 0 = still camera)")
         q.add_argument("--threads", type=int, default=1, help="ray-casting threads (default 1)")

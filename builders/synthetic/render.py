@@ -1,7 +1,7 @@
 """CPU ray-cast rendering of textured bodies (Open3D ``RaycastingScene``, no OpenGL).
 
 Colour comes from a procedural solid texture evaluated in each body's own rest frame, so texture
-moves rigidly with the body; it is supersampled (``ss`` x ``ss`` rays per pixel, averaged) so that
+moves rigidly with the body; it is supersampled (``ss`` rays per pixel, averaged) so that
 fine texture does not alias. Depth and instance ids come from one ray through each pixel centre: the
 depth is the exact z-depth of that ray's hit (rays are ``K⁻¹[u, v, 1]``, so ``t_hit`` is z).
 Camera frames follow OpenCV axes; poses are ``T_world_from_x``.
@@ -79,14 +79,31 @@ class Frame:
     instance: np.ndarray
 
 
-def _camera_dirs(K: np.ndarray, width: int, height: int, ss: int) -> np.ndarray:
-    """(H*ss * W*ss, 3) float32 ray directions ``K⁻¹[u, v, 1]`` in the camera frame, ss x ss per pixel."""
-    offs = (np.arange(ss) + 0.5) / ss - 0.5
-    u = (np.arange(width)[:, None] + offs[None]).ravel()
-    v = (np.arange(height)[:, None] + offs[None]).ravel()
-    d = np.empty((len(v), len(u), 3), dtype=np.float32)
-    d[..., 0] = ((u - K[0, 2]) / K[0, 0])[None, :]
-    d[..., 1] = ((v - K[1, 2]) / K[1, 1])[:, None]
+def sample_offsets(samples: int) -> np.ndarray:
+    """Sub-pixel offsets (S, 2) of a supersampling pattern, symmetric about the pixel centre.
+
+    1: the centre; 2: the two diagonal points (±1/4, ±1/4); n² (4, 9, ...): an n x n grid.
+    """
+    if samples == 1:
+        return np.zeros((1, 2))
+    if samples == 2:
+        return np.array([[-0.25, -0.25], [0.25, 0.25]])
+    n = int(round(np.sqrt(samples)))
+    if n * n != samples:
+        raise ValueError(f"supersampling needs 1, 2 or a square number of samples per pixel, got {samples}")
+    g = (np.arange(n) + 0.5) / n - 0.5
+    return np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)[:, ::-1]
+
+
+def _camera_dirs(K: np.ndarray, width: int, height: int, samples: int) -> np.ndarray:
+    """(H * W * S, 3) float32 ray directions ``K⁻¹[u, v, 1]`` in the camera frame, S per pixel (pixel-major)."""
+    off = sample_offsets(samples)
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    uu = u[..., None] + off[:, 0]
+    vv = v[..., None] + off[:, 1]
+    d = np.empty((height, width, len(off), 3), dtype=np.float32)
+    d[..., 0] = (uu - K[0, 2]) / K[0, 0]
+    d[..., 1] = (vv - K[1, 2]) / K[1, 1]
     d[..., 2] = 1.0
     return d.reshape(-1, 3)
 
@@ -97,7 +114,7 @@ class Renderer:
     Args:
         K: (3, 3) pinhole intrinsics of the output image (pixels).
         width, height: output size in pixels.
-        ss: supersampling factor per axis for colour (1 disables anti-aliasing).
+        ss: colour samples per pixel (1 = none, 2 = two diagonal samples, 4 = a 2 x 2 grid, ...).
         threads: ray-casting threads (0 = Open3D's default, all cores).
     """
 
@@ -134,8 +151,7 @@ class Renderer:
             rgb, depth, gid = centre["rgb"], centre["t"], centre["gid"]
         else:
             sub = self._cast(scene, self._rays(T_world_cam, ss), want_colour=True, items=gid_to_item)
-            blocks = sub["rgb"].reshape(h, ss, w, ss, 3)
-            rgb = sum(blocks[:, i, :, j] for i in range(ss) for j in range(ss)) * (1.0 / ss**2)
+            rgb = sub["rgb"].reshape(h * w, ss, 3).mean(axis=1)
             depth, gid = self._centre_depth(scene, sub, T_world_cam)
         depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32).reshape(h, w)
         inst = np.zeros(h * w, np.uint8)
@@ -153,14 +169,12 @@ class Renderer:
         import open3d as o3d
 
         h, w, ss = self.height, self.width, self.ss
-        t = sub["t"].reshape(h, ss, w, ss)
-        gid = sub["gid"].reshape(h, ss, w, ss)
-        prim = sub["prim"].reshape(h, ss, w, ss)
-        same = ((gid == gid[:, :1, :, :1]).all(axis=(1, 3)) & (prim == prim[:, :1, :, :1]).all(axis=(1, 3))
-                & np.isfinite(t).all(axis=(1, 3))).ravel()
+        t = sub["t"].reshape(h * w, ss)
+        gid = sub["gid"].reshape(h * w, ss)
+        prim = sub["prim"].reshape(h * w, ss)
+        same = (gid == gid[:, :1]).all(1) & (prim == prim[:, :1]).all(1) & np.isfinite(t).all(1)
         with np.errstate(divide="ignore"):
-            depth = np.where(same, 1.0 / (1.0 / t).mean(axis=(1, 3)).ravel(), np.nan)
-        gid = gid[:, 0, :, 0].reshape(-1, 1)
+            depth = np.where(same, 1.0 / (1.0 / t).mean(1), np.nan)
         out_gid = np.where(same, gid[:, 0], -1)
         rest = np.flatnonzero(~same)
         if rest.size:

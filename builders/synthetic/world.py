@@ -65,7 +65,7 @@ class TakeConfig:
     height: int = 448
     fps: float = 30.0
     focal_ratio: float = 0.7  # fx = fy = focal_ratio * width
-    supersample: int = 2
+    supersample: int = 2  # colour samples per pixel: 1, 2 (diagonal pair) or 4, 9, ... (a grid)
     actions: int = 2
     spacing_s: float = 5.0
     distractors: tuple[int, int] = (1, 4)

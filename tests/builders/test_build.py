@@ -178,6 +178,17 @@ def test_load_dataset_offline_roundtrip(dataset):
                 assert rec[k] == v, k
 
 
+def test_trajectory_only_fields(dataset):
+    out, _ = dataset
+    fields = ["positions", "rotvecs"]
+    for rec in list(egotraj_data.webdataset_pipeline(out, split="train", fields=fields)) + [
+            egotraj_data.load(out, split="train", fields=fields)[0]]:
+        assert "image" not in rec and "points" not in rec and rec["positions"].shape[1] == 3
+        assert rec["verb"]  # the scalars of meta.json come along
+    with pytest.raises(KeyError, match="unknown field"):
+        egotraj_data.load(out, split="train", fields=["positons"])
+
+
 def _tar_with(members: dict[str, bytes], path: Path) -> Path:
     with tarfile.open(path, "w") as tar:
         for name, data in members.items():
