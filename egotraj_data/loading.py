@@ -170,7 +170,7 @@ def _members_for(fields: list[str] | None) -> set[str] | None:
     unknown = [f for f in fields if f not in FIELDS_BY_NAME]
     if unknown:
         raise KeyError(f"unknown field(s) {unknown}; see `egotraj schema`")
-    return {"__key__"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}
+    return {"__key__", "meta.json"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}  # scalars are cheap
 
 
 def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *, shuffle: int | bool = False,
