@@ -70,11 +70,13 @@ def main() -> None:
                 rows.setdefault((noise, mode), []).append({**errors(res, gt), "s_per_frame": spf,
                                                            "verb": gt["verb"], "dropped": res.dropped is not None})
     print(f"{args.clips} clips at {args.size}², preset {args.preset}, one core; mean over clips")
+    print("means over the clips that curation keeps; 'dropped' = clips curation rejects (with the reason in "
+          "failures.jsonl when building)")
     print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>8}{'FDE cm':>8}{'GD deg':>8}{'cam deg':>9}{'cam cm':>8}"
-          f"{'s/frame':>9}{'failed':>8}")
+          f"{'s/frame':>9}{'dropped':>8}")
     out = {}
     for (noise, mode), rs in sorted(rows.items()):
-        ok = [r for r in rs if r]
+        ok = [r for r in rs if r and not r["dropped"]]
         mean = {k: float(np.mean([r[k] for r in ok])) for k in ok[0] if k not in ("verb", "dropped")}
         depth = "exact" if noise == 0 else f"noisy {noise:.0%}"
         print(f"{depth:<10}{mode:<14}{mean['ade_cm']:8.2f}{mean['fde_cm']:8.2f}{mean['gd_deg']:8.2f}"
