@@ -35,6 +35,7 @@ class PipelineConfig:
     motion_init: str = "kabsch"  # per-step fit: "kabsch" (3D tracks), "pnp" or "joint" (2D tracks + weak depth)
     depth_rel_sigma: float = 0.02  # "joint": relative depth error assumed
     refine_max_rmse: float = 1.0  # keep a refinement only if its inlier RMSE (m) is below this
+    depth_window: int = 1  # >1: tracked points and refinement targets read a k x k NaN-aware median of depth
     refine: bool = True  # refine each step against the first frame's object cloud (colored ICP)
     refine_voxel: float = 0.003
     refine_lambda: float = 0.968  # colored ICP: weight of geometry vs colour (Open3D's default 0.968)

@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from egotraj_builders.backends.track import sample_depth
+from egotraj_builders.backends.track import median_depth, sample_depth, sample_depth_robust
 from egotraj_builders.clip import Clip
 from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import CAMERA, DEPTH, RIGIDITY, SEGMENT, TRACK
@@ -101,8 +101,8 @@ def _object_cloud(clip: Clip, depth0: np.ndarray, mask: np.ndarray):
     return pts[sel], clip.rgb[0][sel].astype(np.float64) / 255.0
 
 
-def _lift(tracks, depth, K, poses) -> tuple[np.ndarray, np.ndarray]:
-    """(T, N, 3) tracked points in first-frame coordinates and (T, N) validity."""
+def _lift(tracks, depth, K, poses, k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 3) tracked points in first-frame coordinates and (T, N) validity (depth: k x k median)."""
     T, N = tracks.visible.shape
     xyz = np.full((T, N, 3), np.nan)
     for t in range(T):
@@ -110,7 +110,8 @@ def _lift(tracks, depth, K, poses) -> tuple[np.ndarray, np.ndarray]:
             cam = tracks.xyz[t]
         else:
             uv = np.nan_to_num(tracks.uv[t])
-            cam = backproject_pixels(uv, sample_depth(depth[t], uv), K)
+            z = sample_depth_robust(depth[t], uv, k) if k > 1 else sample_depth(depth[t], uv)
+            cam = backproject_pixels(uv, z, K)
         xyz[t] = transform_points(poses[t], cam)
     ok = tracks.visible & np.isfinite(xyz).all(-1)
     return xyz, ok
@@ -222,7 +223,12 @@ def fit_motion(xyz: np.ndarray, ok: np.ndarray, source, clip: Clip, depth: np.nd
         win[y1:y2, x1:x2] = True
         if exclude is not None:
             win &= ~exclude[t]
-        pts, valid = backproject_depth(np.where(win, depth[t], np.nan), clip.K)
+        crop = depth[t, y1:y2, x1:x2]
+        if cfg.depth_window > 1:
+            crop = median_depth(crop, cfg.depth_window)
+        full = np.full(depth.shape[1:], np.nan, dtype=np.float32)
+        full[y1:y2, x1:x2] = crop
+        pts, valid = backproject_depth(np.where(win, full, np.nan), clip.K)
         tgt = transform_points(poses[t], pts[valid])
         rgb = clip.rgb[t][valid].astype(np.float64) / 255.0
         near = _near(tgt, pred, 2.0 * cfg.refine_max_dist)
@@ -278,7 +284,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         poses, reg_fit, reg_rmse = cam.estimate(work, dynamic, progress)
     with timer("rotation"):
         pts0, rgb0 = _object_cloud(clip, depth[0], seg.mask)
-        xyz, ok = _lift(tracks, depth, clip.K, poses)
+        xyz, ok = _lift(tracks, depth, clip.K, poses, cfg.depth_window)
         n0 = int(ok[0].sum())
         if len(pts0) < 4 or n0 < 3:
             res.dropped = curate.Drop("track", f"only {n0} tracked points with depth")

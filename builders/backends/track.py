@@ -38,10 +38,11 @@ class LucasKanadeTracker:
     """
 
     def __init__(self, *, max_points: int = 400, window: int = 21, levels: int = 3, fb_threshold: float = 0.5,
-                 min_distance: int = 3, quality: float = 0.005, erode_px: int = 2, depth_jump: float = 0.03):
+                 min_distance: int = 3, quality: float = 0.005, erode_px: int = 2, depth_jump: float = 0.03,
+                 depth_window: int = 5):
         self.max_points, self.window, self.levels = max_points, window, levels
         self.fb_threshold, self.min_distance, self.quality = fb_threshold, min_distance, quality
-        self.erode_px, self.depth_jump = erode_px, depth_jump
+        self.erode_px, self.depth_jump, self.depth_window = erode_px, depth_jump, depth_window
 
     def seed_points(self, grey0: np.ndarray, mask: np.ndarray) -> np.ndarray:
         import cv2
@@ -84,14 +85,48 @@ class LucasKanadeTracker:
             ok &= np.linalg.norm(back - prev.reshape(-1, 2), axis=1) < self.fb_threshold
             ok &= (nxt[:, 0] >= 0) & (nxt[:, 0] <= W - 1) & (nxt[:, 1] >= 0) & (nxt[:, 1] <= H - 1)
             if depth is not None:
-                z0 = sample_depth(depth[t - 1], prev.reshape(-1, 2))
-                z1 = sample_depth(depth[t], nxt)
+                z0 = sample_depth_robust(depth[t - 1], prev.reshape(-1, 2), self.depth_window)
+                z1 = sample_depth_robust(depth[t], nxt, self.depth_window)
                 ok &= ~(np.abs(z1 - z0) > self.depth_jump)  # NaN (no depth) does not drop a point
             alive[idx[~ok]] = False
             keep = idx[ok]
             uv[t, keep] = nxt[ok]
             vis[t, keep] = True
         return Tracks(uv, vis)
+
+
+def sample_depth_robust(depth: np.ndarray, uv: np.ndarray, k: int = 5) -> np.ndarray:
+    """Median depth of the k x k pixels around each ``uv`` (N, 2), ignoring holes (NaN).
+
+    Robust to per-pixel noise, holes and flying pixels at depth edges (the median takes the
+    majority surface); NaN where fewer than half the window has depth.
+    """
+    H, W = depth.shape
+    r = k // 2
+    u = np.clip(np.round(uv[:, 0]).astype(int), 0, W - 1)
+    v = np.clip(np.round(uv[:, 1]).astype(int), 0, H - 1)
+    dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
+    yy = np.clip(v[:, None] + dy.ravel(), 0, H - 1)
+    xx = np.clip(u[:, None] + dx.ravel(), 0, W - 1)
+    win = depth[yy, xx]
+    enough = np.isfinite(win).sum(1) >= (k * k + 1) // 2
+    out = np.full(len(uv), np.nan)
+    if enough.any():
+        out[enough] = np.nanmedian(win[enough], axis=1)
+    return out
+
+
+def median_depth(depth: np.ndarray, k: int = 5) -> np.ndarray:
+    """NaN-aware k x k median filter of a depth map (or crop): holes and flying pixels removed."""
+    H, W = depth.shape
+    r = k // 2
+    pad = np.pad(depth, r, mode="edge")
+    stack = np.stack([pad[i : i + H, j : j + W] for i in range(k) for j in range(k)], axis=-1)
+    valid = np.isfinite(stack).sum(-1) >= (k * k + 1) // 2
+    out = np.full(depth.shape, np.nan, dtype=np.float32)
+    if valid.any():
+        out[valid] = np.nanmedian(stack[valid], axis=-1)
+    return out
 
 
 def sample_depth(depth: np.ndarray, uv: np.ndarray) -> np.ndarray:
