@@ -1,0 +1,151 @@
+"""Trajectory tokens in Hugging Face VLMs: vocabulary extension, sample formatting, label masking, generation.
+
+One small adapter over a transformers model + its tokenizer and image processor, for three families:
+``blip2`` (``Blip2ForConditionalGeneration``: ``num_query_tokens`` image placeholders), ``llava``
+(``LlavaForConditionalGeneration``: one placeholder per vision patch) and ``qwen2_vl``
+(``Qwen2VLForConditionalGeneration``: ``<|vision_start|>`` + merged-patch placeholders +
+``<|vision_end|>``, with ``image_grid_thw`` and ``mm_token_type_ids``). The sequence is
+``[image placeholders] prompt <traj_begin> T×6 bin tokens <traj_end> EOS``; the loss is on the
+trajectory tokens and EOS only. Unlike the official release, the prompt never contains a ground-truth
+waypoint unless ``initial_pose=True`` asks for the initial pose, and even then the target starts at
+step 0, so generated step i is compared with ground-truth step i.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from egotraj_models.tokenizer import ParsedTrajectory, TrajectoryTokenizer
+
+IGNORE = -100
+PROMPT = "Action description: {text}\nTrajectory:"
+
+
+def detect_family(model) -> str:
+    name = type(model).__name__.lower()
+    for fam in ("blip2", "llava", "qwen2_vl", "qwen2vl"):
+        if fam in name:
+            return "qwen2_vl" if fam == "qwen2vl" else fam
+    raise ValueError(f"unsupported model class {type(model).__name__}; supported: BLIP-2, LLaVA, Qwen2-VL")
+
+
+@dataclass
+class Encoded:
+    input_ids: list[int]
+    labels: list[int]
+    image: dict  # family-specific image tensors for this sample
+
+
+class TrajectoryVLM:
+    """Adapter: adds the trajectory tokens to ``tokenizer``, resizes ``model``'s embeddings (old rows kept).
+
+    Args:
+        model: a transformers VLM (BLIP-2, LLaVA-style or Qwen2-VL-style).
+        tokenizer: its text tokenizer (a fast tokenizer with pad and eos tokens).
+        image_processor: its image processor (``processor.image_processor``).
+        traj_tokenizer: a fitted :class:`TrajectoryTokenizer`.
+        max_steps: trajectories are cut to this many steps (the paper's 20).
+        initial_pose: put the initial pose's tokens in the prompt.
+    """
+
+    def __init__(self, model, tokenizer, image_processor, traj_tokenizer: TrajectoryTokenizer, *,
+                 max_steps: int = 20, initial_pose: bool = False, prompt: str = PROMPT):
+        self.model, self.tokenizer, self.image_processor = model, tokenizer, image_processor
+        self.traj, self.max_steps, self.initial_pose, self.prompt = traj_tokenizer, max_steps, initial_pose, prompt
+        self.family = detect_family(model)
+        self.vocab = traj_tokenizer.add_to(tokenizer)
+        if tokenizer.pad_token_id is None or tokenizer.eos_token_id is None:
+            raise ValueError("the tokenizer needs pad and eos tokens")
+        model.resize_token_embeddings(len(tokenizer), mean_resizing=False)
+        cfg = model.config
+        if self.family == "blip2":
+            self.image_token_id, self.n_image_tokens = cfg.image_token_index, cfg.num_query_tokens
+        elif self.family == "llava":
+            v = cfg.vision_config
+            self.image_token_id = cfg.image_token_id
+            self.n_image_tokens = (v.image_size // v.patch_size) ** 2 + (
+                1 if cfg.vision_feature_select_strategy == "full" else 0)
+        else:
+            self.image_token_id = cfg.image_token_id
+            self.vision_start, self.vision_end = cfg.vision_start_token_id, cfg.vision_end_token_id
+
+    # ------------------------------------------------------------------------------------ format
+    def trajectory_6d(self, record: dict) -> np.ndarray:
+        return self.traj.to_6d(record["positions"][: self.max_steps], record["rotvecs"][: self.max_steps])
+
+    def prompt_ids(self, record: dict) -> list[int]:
+        text = record.get("action_normalized") or record.get("action_description", "")
+        ids = self.tokenizer.encode(self.prompt.format(text=text), add_special_tokens=False)
+        if self.initial_pose:
+            ids += self.traj.to_vocab_ids(self.trajectory_6d(record)[:1], with_special=False)
+        return ids
+
+    def target_ids(self, record: dict) -> list[int]:
+        return self.traj.to_vocab_ids(self.trajectory_6d(record)) + [self.tokenizer.eos_token_id]
+
+    def _image(self, image: np.ndarray) -> tuple[list[int], dict]:
+        if self.family == "qwen2_vl":
+            out = self.image_processor(images=[image], return_tensors="pt")
+            thw = out["image_grid_thw"]
+            merge = getattr(self.image_processor, "merge_size", 2)
+            n = int(thw.prod()) // merge**2
+            return [self.vision_start] + [self.image_token_id] * n + [self.vision_end], {
+                "pixel_values": out["pixel_values"], "image_grid_thw": thw}
+        out = self.image_processor(images=[image], return_tensors="pt")
+        return [self.image_token_id] * self.n_image_tokens, {"pixel_values": out["pixel_values"]}
+
+    def encode(self, record: dict, *, with_target: bool = True) -> Encoded:
+        placeholders, image = self._image(record["image"])
+        prompt = placeholders + self.prompt_ids(record)
+        target = self.target_ids(record) if with_target else []
+        return Encoded(prompt + target, [IGNORE] * len(prompt) + target, image)
+
+    # ----------------------------------------------------------------------------------- collate
+    def collate(self, records: list[dict], *, with_target: bool = True, pad_left: bool = False) -> dict:
+        """A padded batch: ``input_ids``, ``attention_mask``, ``labels`` (-100 off-target) and image tensors."""
+        import torch
+
+        enc = [self.encode(r, with_target=with_target) for r in records]
+        n = max(len(e.input_ids) for e in enc)
+        pad = self.tokenizer.pad_token_id
+        ids = torch.full((len(enc), n), pad, dtype=torch.long)
+        labels = torch.full((len(enc), n), IGNORE, dtype=torch.long)
+        mask = torch.zeros((len(enc), n), dtype=torch.long)
+        for i, e in enumerate(enc):
+            L = len(e.input_ids)
+            sl = slice(n - L, n) if pad_left else slice(0, L)
+            ids[i, sl] = torch.tensor(e.input_ids)
+            labels[i, sl] = torch.tensor(e.labels)
+            mask[i, sl] = 1
+        batch = {"input_ids": ids, "attention_mask": mask}
+        if with_target:
+            batch["labels"] = labels
+        batch["pixel_values"] = torch.cat([e.image["pixel_values"] for e in enc])
+        if self.family == "qwen2_vl":
+            batch["image_grid_thw"] = torch.cat([e.image["image_grid_thw"] for e in enc])
+            batch["mm_token_type_ids"] = (ids == self.image_token_id).int()
+        return batch
+
+    # -------------------------------------------------------------------------------- generation
+    def generate(self, records: list[dict], *, do_sample: bool = False, top_p: float = 0.9,
+                 num_samples: int = 1, max_steps: int | None = None, seed: int | None = None) -> list[list[ParsedTrajectory]]:
+        """Trajectories for each record (``num_samples`` each): greedy, or nucleus sampling with ``top_p``."""
+        import torch
+
+        if seed is not None:
+            torch.manual_seed(seed)
+        batch = self.collate(records, with_target=False, pad_left=True)
+        steps = max_steps or self.max_steps
+        per_step = 6 + (1 if self.traj.use_sep else 0)
+        gen = {"max_new_tokens": steps * per_step + 3, "do_sample": do_sample, "num_return_sequences": num_samples,
+               "pad_token_id": self.tokenizer.pad_token_id, "eos_token_id": self.tokenizer.eos_token_id}
+        if do_sample:
+            gen["top_p"] = top_p
+        self.model.eval()
+        with torch.no_grad():
+            out = self.model.generate(**batch, **gen)
+        new = out[:, batch["input_ids"].shape[1]:] if out.shape[1] > batch["input_ids"].shape[1] else out
+        parsed = [self.traj.parse(row.tolist()) for row in new]
+        return [parsed[i * num_samples : (i + 1) * num_samples] for i in range(len(records))]

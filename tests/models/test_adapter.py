@@ -1,0 +1,170 @@
+"""Trajectory tokens in tiny, randomly initialised BLIP-2 / LLaVA / Qwen2-VL models built from configs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="install egotraj[models]")
+transformers = pytest.importorskip("transformers")
+tokenizers = pytest.importorskip("tokenizers")
+
+from egotraj_models import TrajectoryTokenizer  # noqa: E402
+from egotraj_models.adapter import IGNORE, TrajectoryVLM  # noqa: E402
+
+SPECIAL = ["<pad>", "<unk>", "<s>", "</s>", "<image>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>",
+           "<|video_pad|>"]
+
+
+@pytest.fixture(scope="module")
+def text_tokenizer():
+    from tokenizers import decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    corpus = [f"Action description: object {i} moves left right up down\nTrajectory:" for i in range(50)]
+    bpe = tokenizers.Tokenizer(models.BPE(unk_token="<unk>"))
+    bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    bpe.decoder = decoders.ByteLevel()
+    bpe.train_from_iterator(corpus, trainers.BpeTrainer(vocab_size=320, special_tokens=SPECIAL,
+                                                        initial_alphabet=pre_tokenizers.ByteLevel.alphabet()))
+    return lambda: PreTrainedTokenizerFast(tokenizer_object=bpe, bos_token="<s>", eos_token="</s>",
+                                           unk_token="<unk>", pad_token="<pad>")
+
+
+def build(family: str, tok):
+    torch.manual_seed(0)
+    V = len(tok)
+    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL}
+    text = dict(vocab_size=V, hidden_size=32, num_hidden_layers=2, num_attention_heads=2, max_position_embeddings=256,
+                pad_token_id=ids["<pad>"], bos_token_id=ids["<s>"], eos_token_id=ids["</s>"])
+    if family == "blip2":
+        from transformers import Blip2Config, Blip2ForConditionalGeneration, BlipImageProcessorPil
+
+        cfg = Blip2Config(vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                                             num_attention_heads=2, image_size=32, patch_size=8),
+                          qformer_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                                              num_attention_heads=2, encoder_hidden_size=32, vocab_size=V),
+                          text_config=dict(model_type="opt", ffn_dim=64, word_embed_proj_dim=32, **text),
+                          num_query_tokens=4, image_token_index=ids["<image>"])
+        m = Blip2ForConditionalGeneration(cfg)
+        torch.nn.init.normal_(m.query_tokens, std=0.02)  # random init leaves them at zero (huge gradients)
+        return m, BlipImageProcessorPil(size={"height": 32, "width": 32})
+    if family == "llava":
+        from transformers import (CLIPImageProcessorPil, CLIPVisionConfig, LlamaConfig, LlavaConfig,
+                                  LlavaForConditionalGeneration)
+
+        vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
+                              image_size=32, patch_size=8)
+        tc = LlamaConfig(intermediate_size=64, num_key_value_heads=1, **text)
+        m = LlavaForConditionalGeneration(LlavaConfig(vision_config=vc, text_config=tc, image_token_id=ids["<image>"],
+                                                      vision_feature_layer=-1, vision_feature_select_strategy="default"))
+        return m, CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
+    from transformers import Qwen2VLConfig, Qwen2VLForConditionalGeneration, Qwen2VLImageProcessor
+
+    cfg = Qwen2VLConfig(vision_config=dict(depth=2, embed_dim=32, hidden_size=32, num_heads=2, patch_size=14,
+                                           spatial_merge_size=2, temporal_patch_size=2),
+                        text_config=dict(intermediate_size=64, num_key_value_heads=1,
+                                         rope_parameters={"rope_type": "default", "rope_theta": 1e4,
+                                                          "mrope_section": [2, 3, 3]}, **text),
+                        image_token_id=ids["<|image_pad|>"], vision_start_token_id=ids["<|vision_start|>"],
+                        vision_end_token_id=ids["<|vision_end|>"], video_token_id=ids["<|video_pad|>"])
+    return Qwen2VLForConditionalGeneration(cfg), Qwen2VLImageProcessor(min_pixels=56 * 56, max_pixels=56 * 56)
+
+
+def records(n: int, T: int = 3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        pos = np.cumsum(rng.normal(0, 0.05, (T, 3)), axis=0)
+        rv = np.cumsum(rng.normal(0, 0.2, (T, 3)), axis=0)
+        rv[0] = pos[0] * 0
+        out.append({"action_normalized": f"object {i} moves", "positions": pos, "rotvecs": rv,
+                    "image": (rng.random((40, 40, 3)) * 255).astype(np.uint8)})
+    return out
+
+
+def fitted(recs):
+    tok = TrajectoryTokenizer(64, quantiles=(0.0, 1.0))
+    return tok.fit([tok.to_6d(r["positions"], r["rotvecs"]) for r in recs])
+
+
+@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl"])
+def test_forward_backward_generate_and_label_mask(family, text_tokenizer):
+    tok = text_tokenizer()
+    model, improc = build(family, tok)
+    old_rows = model.get_input_embeddings().weight.detach().clone()
+    recs = records(2)
+    vlm = TrajectoryVLM(model, tok, improc, fitted(recs))
+    new = model.get_input_embeddings().weight
+    assert new.shape[0] == len(tok) == old_rows.shape[0] + 64 + 3
+    torch.testing.assert_close(new[: old_rows.shape[0]], old_rows)  # resizing keeps the old embeddings
+    batch = vlm.collate(recs)
+    # loss only on <traj_begin> .. <traj_end> + EOS; every prompt and image token is masked out
+    lab, ids = batch["labels"], batch["input_ids"]
+    for i, r in enumerate(recs):
+        target = vlm.target_ids(r)
+        kept = lab[i][lab[i] != IGNORE].tolist()
+        assert kept == target and kept[0] == vlm.vocab["begin"] and kept[-2] == vlm.vocab["end"]
+        assert kept[-1] == tok.eos_token_id
+    assert not ((ids == vlm.image_token_id) & (lab != IGNORE)).any()
+    out = model(**batch)
+    out.loss.backward()
+    assert torch.isfinite(out.loss)
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+    model.zero_grad(set_to_none=True)
+    gens = vlm.generate(recs, max_steps=2)
+    assert len(gens) == 2 and len(gens[0]) == 1
+    sampled = vlm.generate(recs[:1], do_sample=True, top_p=0.9, num_samples=3, max_steps=2, seed=0)
+    assert len(sampled[0]) == 3
+
+
+def test_the_image_reaches_the_model(text_tokenizer):
+    tok = text_tokenizer()
+    model, improc = build("llava", tok)
+    recs = records(1)
+    vlm = TrajectoryVLM(model, tok, improc, fitted(recs))
+    a = vlm.collate(recs)
+    b = vlm.collate([{**recs[0], "image": 255 - recs[0]["image"]}])
+    with torch.no_grad():
+        la, lb = model(**a).logits, model(**b).logits
+    assert (la - lb).abs().max() > 1e-4  # placeholders are in input_ids: the pixels change the output
+
+
+def test_no_ground_truth_waypoint_leaks_into_the_prompt(text_tokenizer):
+    tok = text_tokenizer()
+    model, improc = build("blip2", tok)
+    recs = records(1, T=4)
+    traj = fitted(recs)
+    vlm = TrajectoryVLM(model, tok, improc, traj)
+    bins = set(vlm.vocab["bins"].tolist())
+    assert not bins & set(vlm.prompt_ids(recs[0]))
+    target = vlm.target_ids(recs[0])
+    parsed = traj.parse(target)
+    # the target starts at step 0: decoded step i lines up with ground-truth step i
+    np.testing.assert_array_equal(traj.encode(parsed.trajectory), traj.encode(vlm.trajectory_6d(recs[0])))
+    vlm2 = TrajectoryVLM(model, tok, improc, traj, initial_pose=True)
+    assert len(bins & set(vlm2.prompt_ids(recs[0]))) > 0 and traj.parse(vlm2.target_ids(recs[0])).trajectory.shape[0] == 4
+
+
+def test_overfits_eight_samples_to_within_one_bin(text_tokenizer):
+    """A real learning test: greedy decoding reproduces the 8 training trajectories."""
+    tok = text_tokenizer()
+    model, improc = build("llava", tok)
+    recs = records(8, T=2)
+    traj = fitted(recs)
+    vlm = TrajectoryVLM(model, tok, improc, traj)
+    batch = vlm.collate(recs)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    model.train()
+    for _ in range(300):
+        loss = model(**batch).loss
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if loss.item() < 0.02:
+            break
+    gens = vlm.generate(recs, max_steps=2)
+    for r, g in zip(recs, gens):
+        assert g[0].ok, g[0].reason
+        err = np.abs(traj.encode(g[0].trajectory) - traj.encode(vlm.trajectory_6d(r)))
+        assert err.max() <= 1
