@@ -44,6 +44,10 @@ COMMANDS: tuple[Command, ...] = (
             "egotraj_builders.dataset_cli:run_viz", "egotraj_builders.dataset_cli:args_viz", extra="build"),
     Command("publish", "upload a built dataset to the Hugging Face Hub",
             "egotraj_builders.dataset_cli:run_publish", "egotraj_builders.dataset_cli:args_publish", extra="build"),
+    Command("train", "fine-tune a recipe (Seq2Seq baseline, BLIP-2, LLaVA, Qwen2-VL) with trajectory tokens",
+            "egotraj_models.cli:run_train", "egotraj_models.cli:args_train", extra="models"),
+    Command("eval", "evaluate a trained model: Tab. 3 (ADE/FDE 3D and 2D, GD) and Tab. 5 (best-of-N)",
+            "egotraj_models.cli:run_eval", "egotraj_models.cli:args_eval", extra="models"),
 )
 
 

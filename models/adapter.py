@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from egotraj_models.tokenizer import ParsedTrajectory, TrajectoryTokenizer
 
 IGNORE = -100

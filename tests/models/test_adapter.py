@@ -50,8 +50,13 @@ def build(family: str, tok):
         torch.nn.init.normal_(m.query_tokens, std=0.02)  # random init leaves them at zero (huge gradients)
         return m, BlipImageProcessorPil(size={"height": 32, "width": 32})
     if family == "llava":
-        from transformers import (CLIPImageProcessorPil, CLIPVisionConfig, LlamaConfig, LlavaConfig,
-                                  LlavaForConditionalGeneration)
+        from transformers import (
+            CLIPImageProcessorPil,
+            CLIPVisionConfig,
+            LlamaConfig,
+            LlavaConfig,
+            LlavaForConditionalGeneration,
+        )
 
         vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
                               image_size=32, patch_size=8)
@@ -168,3 +173,26 @@ def test_overfits_eight_samples_to_within_one_bin(text_tokenizer):
         assert g[0].ok, g[0].reason
         err = np.abs(traj.encode(g[0].trajectory) - traj.encode(vlm.trajectory_6d(r)))
         assert err.max() <= 1
+
+
+def test_vlm_recipe_trains_with_trainer_and_reloads(text_tokenizer, tmp_path):
+    from egotraj_models.cli import model_predictions
+    from egotraj_models.train import Recipe, train
+
+    tok = text_tokenizer()
+    model, improc = build("llava", tok)
+    src = tmp_path / "tiny-llava"
+    model.save_pretrained(src)
+    tok.save_pretrained(src)
+    improc.save_pretrained(src)
+    recs = records(8, T=2)
+    for r in recs:
+        r.update(fx=30.0, fy=30.0, cx=20.0, cy=20.0, width=40, height=40)
+    recipe = Recipe(model=str(src), data="unused", output_dir=str(tmp_path / "run"), epochs=2, batch_size=4,
+                    warmup_epochs=1, n_bins=32, lr_llm=1e-3, lr_other=1e-3)
+    out = train(recipe, train_records=recs, val_records=recs[:2])
+    for f in ("config.json", "trajectory_tokenizer.json", "best.json", "egotraj_vlm.json", "recipe.json"):
+        assert (out / f).exists(), f
+    greedy, sampled = model_predictions(out, recs[:2], samples=2, top_p=0.9, max_steps=2)
+    assert len(greedy) == 2 and len(sampled[0]) == 2
+    assert all(p is None or p.shape[1] == 6 for p in greedy)

@@ -1,0 +1,120 @@
+"""``egotraj train`` and ``egotraj eval``: fine-tune a recipe, evaluate a model in the paper's tables."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def args_train(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="recipe YAML (recipes/seq2seq.yaml, recipes/blip2-opt-2.7b.yaml, ...)")
+    p.add_argument("--data", default=None, help="override the recipe's dataset")
+    p.add_argument("--output-dir", default=None)
+    p.add_argument("--epochs", type=float, default=None)
+    p.add_argument("--train-fraction", type=float, default=None, help="train on a fraction (data scaling)")
+
+
+def resolve_recipe(path: str) -> Path:
+    """A recipe path, or the name of one shipped with the package (``seq2seq``, ``blip2-opt-2.7b``, ...)."""
+    p = Path(path)
+    if p.exists():
+        return p
+    from importlib.resources import files
+
+    name = p.name if p.suffix else f"{p.name}.yaml"
+    shipped = files("egotraj_models").joinpath("recipes", name)
+    if shipped.is_file():
+        return Path(str(shipped))
+    raise FileNotFoundError(f"{path}: no such recipe (shipped: seq2seq, blip2-opt-2.7b, llava-1.5-7b, qwen2-vl-2b)")
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from egotraj_models.train import Recipe, train
+
+    recipe = Recipe.load(resolve_recipe(args.config), data=args.data, output_dir=args.output_dir, epochs=args.epochs,
+                         train_fraction=args.train_fraction)
+    out = train(recipe)
+    print(f"trained {recipe.model} -> {out} ({(out / 'best.json').read_text().strip()})")
+    return 0
+
+
+def args_eval(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, help="a directory written by egotraj train")
+    p.add_argument("--data", required=True)
+    p.add_argument("--split", default="test")
+    p.add_argument("--samples", type=int, default=10, help="samples per instance for best-of-N (Tab. 5)")
+    p.add_argument("--top-p", type=float, default=0.9, help="nucleus sampling for VLMs")
+    p.add_argument("--max-steps", type=int, default=20)
+    p.add_argument("--json", type=Path, default=None, help="also write the tables as JSON")
+
+
+def ground_truth(records: list[dict], max_steps: int) -> list[np.ndarray]:
+    from egotraj_data.geometry import convert_rotation
+
+    return [np.concatenate([r["positions"][:max_steps], convert_rotation(r["rotvecs"][:max_steps].astype(float),
+                                                                         "rotvec", "rpy")], 1) for r in records]
+
+
+def model_predictions(model_dir: Path, records: list[dict], *, samples: int, top_p: float, max_steps: int):
+    """(greedy predictions, sampled predictions per record) as (T, 6) [x, y, z, roll, pitch, yaw] or None."""
+    from egotraj_data.geometry import convert_rotation
+
+    if (model_dir / "seq2seq_config.json").exists():
+        from egotraj_models.seq2seq_train import Seq2SeqRunner
+
+        runner = Seq2SeqRunner.load(model_dir)
+        greedy = [p[0] for p in runner.predict(records)]
+        sampled = runner.predict(records, samples=samples, sample=True) if samples > 1 else [[g] for g in greedy]
+        return greedy, sampled
+    from egotraj_models.vlm_train import load_trained
+
+    vlm = load_trained(model_dir)
+
+    def to_rpy(p):
+        if not p.ok:
+            return None
+        pos, rv = vlm.traj.from_6d(p.trajectory)
+        return np.concatenate([pos, convert_rotation(rv, "rotvec", "rpy")], 1)
+
+    greedy = [to_rpy(g[0]) for g in vlm.generate(records, max_steps=max_steps)]
+    sampled = ([[to_rpy(s) for s in g] for g in vlm.generate(records, do_sample=True, top_p=top_p, num_samples=samples,
+                                                              max_steps=max_steps, seed=0)]
+               if samples > 1 else [[g] for g in greedy])
+    return greedy, sampled
+
+
+def evaluate_model(model_dir: Path, data: str, split: str, *, samples: int = 10, top_p: float = 0.9,
+                   max_steps: int = 20) -> dict:
+    from egotraj_models.baselines import MeanTrajectoryBaseline, StillBaseline
+    from egotraj_models.evaluate import table3_row, table5_row
+    from egotraj_models.train import trajectory_records
+
+    records = trajectory_records(data, split)
+    gts = ground_truth(records, max_steps)
+    try:
+        train_gts = ground_truth(trajectory_records(data, "train"), max_steps)
+    except FileNotFoundError:
+        train_gts = gts
+    greedy, sampled = model_predictions(Path(model_dir), records, samples=samples, top_p=top_p, max_steps=max_steps)
+    t3 = {Path(model_dir).name: table3_row(greedy, gts, records)}
+    for base in (StillBaseline(), MeanTrajectoryBaseline().fit(train_gts)):
+        t3[base.name] = table3_row([base.predict(g[0, :3], len(g)) for g in gts], gts, records)
+    t5 = {Path(model_dir).name: table5_row(sampled, gts)}
+    return {"table3": t3, "table5": t5, "split": split, "n": len(records)}
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from egotraj_models.evaluate import format_table3, format_table5
+
+    res = evaluate_model(args.model, args.data, args.split, samples=args.samples, top_p=args.top_p,
+                         max_steps=args.max_steps)
+    print(f"Tab. 3 ({args.split}, {res['n']} samples; 2D errors image-normalised, GD in radians)")
+    print(format_table3(res["table3"]))
+    print("\nTab. 5 (best-of-N, ADE in metres)")
+    print(format_table5(res["table5"]))
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=1, default=float))
+    return 0

@@ -1,0 +1,58 @@
+"""Evaluation in the paper's layout: Tab. 3 (3D ADE/FDE, 2D ADE/FDE, GD) and Tab. 5 (best-of-1/3/10).
+
+Predictions are (T, 6) trajectories or ``None`` when a generation could not be parsed (counted in
+``n_malformed``, never dropped silently); they are padded with their last pose or cut to the ground
+truth's length. 2D errors are image-size-normalised; GD in radians as the paper (degrees beside).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from egotraj_data import metrics
+from egotraj_data.geometry import intrinsics_matrix
+
+COLUMNS = ("ade", "fde", "ade_2d", "fde_2d", "gd")
+
+
+def table3_row(preds: list[np.ndarray | None], gts: list[np.ndarray], records: list[dict], *,
+               rotation: str = "rpy") -> dict:
+    """Tab. 3 metrics of one model over ``records`` (for intrinsics and image sizes)."""
+    K = np.stack([intrinsics_matrix(r["fx"], r["fy"], r["cx"], r["cy"]) for r in records])
+    size = np.array([[r["width"], r["height"]] for r in records], float)
+    rep = metrics.evaluate(preds, gts, K=K, image_size=size, rotation=rotation)
+    return {"ade": rep["ade"], "fde": rep["fde"], "ade_2d": rep["ade_2d"], "fde_2d": rep["fde_2d"],
+            "gd": rep.get("gd_rad", float("nan")), "gd_deg": rep.get("gd_deg", float("nan")),
+            "n": rep["n"], "n_malformed": rep["n_invalid"]}
+
+
+def table5_row(samples: list[list[np.ndarray | None]], gts: list[np.ndarray], ns=(1, 3, 10)) -> dict:
+    """Best-of-N ADE / FDE (min over the first N samples of each instance)."""
+    out = {}
+    for n in ns:
+        if all(len(s) >= n for s in samples):
+            sub = [s[:n] for s in samples]
+            out[f"best_of_{n}_ade"] = metrics.best_of_n(sub, gts, metric="ade")
+            out[f"best_of_{n}_fde"] = metrics.best_of_n(sub, gts, metric="fde")
+    return out
+
+
+def format_table3(rows: dict[str, dict]) -> str:
+    lines = [f"{'model':<28}{'3D ADE':>8}{'3D FDE':>8}{'2D ADE':>8}{'2D FDE':>8}{'GD':>8}{'malformed':>11}"]
+    for name, r in rows.items():
+        lines.append(f"{name:<28}{r['ade']:8.3f}{r['fde']:8.3f}{r['ade_2d']:8.3f}{r['fde_2d']:8.3f}{r['gd']:8.3f}"
+                     f"{r.get('n_malformed', 0):>6}/{r.get('n', 0)}")
+    return "\n".join(lines)
+
+
+def format_table5(rows: dict[str, dict]) -> str:
+    lines = [f"{'model':<28}" + "".join(f"{f'best-of-{n} ADE':>16}" for n in (1, 3, 10))]
+    for name, r in rows.items():
+        lines.append(f"{name:<28}" + "".join(f"{r.get(f'best_of_{n}_ade', float('nan')):16.3f}" for n in (1, 3, 10)))
+    return "\n".join(lines)
+
+
+def to_json(table3: dict, table5: dict) -> str:
+    return json.dumps({"table3": table3, "table5": table5}, indent=1, default=float)

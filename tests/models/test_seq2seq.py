@@ -1,0 +1,89 @@
+"""The Seq2Seq baseline, the text-blind baselines, recipes and evaluation tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="install egotraj[models]")
+pytest.importorskip("open3d", reason="the synthetic records need egotraj[build]")
+
+from egotraj_models.baselines import MeanTrajectoryBaseline, StillBaseline  # noqa: E402
+from egotraj_models.evaluate import format_table3, format_table5, table3_row, table5_row  # noqa: E402
+from egotraj_models.seq2seq import Seq2SeqConfig, Seq2SeqTrajectory, features_to_pose, pose_features  # noqa: E402
+from egotraj_models.seq2seq_train import Seq2SeqRunner  # noqa: E402
+from egotraj_models.synthetic_records import synthetic_records  # noqa: E402
+from egotraj_models.train import Recipe, param_groups, train  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def recs():
+    return synthetic_records(24, seed=1, size=32)
+
+
+def test_pose_features_roundtrip(rng):
+    cfg = Seq2SeqConfig()
+    pos = rng.uniform(-0.5, 0.5, (7, 3)) + [0, 0, 1]
+    rv = rng.normal(0, 0.6, (7, 3))
+    f = pose_features(pos, rv, cfg)
+    assert f.min() >= 0 and f.max() <= 1 and f.shape == (7, 9)
+    p2, r2 = features_to_pose(f, cfg)
+    np.testing.assert_allclose(p2, pos, atol=1e-5)
+    from egotraj_data.geometry import geodesic_angle, rotvec_to_matrix
+
+    assert geodesic_angle(rotvec_to_matrix(r2), rotvec_to_matrix(rv)).max() < 1e-4
+
+
+def test_model_shapes_and_architecture():
+    cfg = Seq2SeqConfig(text_dim=16)
+    m = Seq2SeqTrajectory(cfg)
+    assert len(m.decoder.layers) == 4 and m.decoder.layers[0].self_attn.num_heads == 4 and cfg.hidden == 256
+    out = m(torch.randn(2, 16), torch.rand(2, 3, 64, 64), torch.rand(2, 5, 9))
+    out["loss"].backward()
+    g = m.generate(torch.randn(2, 16), torch.rand(2, 3, 64, 64), torch.rand(2, 9), 6, sample=True)
+    assert g.shape == (2, 6, 9) and (g >= 0).all() and (g <= 1).all()
+
+
+def test_train_with_trainer_and_reload(recs, tmp_path):
+    recipe = Recipe(model="seq2seq", data="unused", output_dir=str(tmp_path / "run"), epochs=3, batch_size=8,
+                    warmup_epochs=1)
+    out = train(recipe, train_records=recs[:16], val_records=recs[16:])
+    assert (out / "seq2seq.pt").exists() and (out / "best.json").exists()
+    runner = Seq2SeqRunner.load(out)
+    preds = runner.predict(recs[16:], samples=3, sample=True)
+    assert len(preds) == 8 and len(preds[0]) == 3
+    assert preds[0][0].shape == (min(len(recs[16]["positions"]), 20), 6)
+
+
+def test_two_parameter_groups():
+    lin = torch.nn.ModuleDict({"language_model": torch.nn.Linear(2, 2), "projector": torch.nn.Linear(2, 2)})
+    groups = param_groups(lin, ("language_model",), 2e-5, 2e-4, 0.0)
+    assert [g["lr"] for g in groups] == [2e-5, 2e-4] and all(len(g["params"]) == 2 for g in groups)
+
+
+def test_baselines_and_tables(recs):
+    from egotraj_models.cli import ground_truth
+
+    gts = ground_truth(recs, 20)
+    mean = MeanTrajectoryBaseline().fit(gts)
+    still = [StillBaseline().predict(g[0, :3], len(g)) for g in gts]
+    np.testing.assert_allclose(still[0][:, :3], np.tile(gts[0][0, :3], (len(gts[0]), 1)))
+    means = [mean.predict(g[0, :3], len(g)) for g in gts]
+    row_still, row_mean = table3_row(still, gts, recs), table3_row(means, gts, recs)
+    assert row_still["ade"] > 0 and row_still["n_malformed"] == 0
+    row_bad = table3_row([None] + still[1:], gts, recs)
+    assert row_bad["n_malformed"] == 1
+    t5 = table5_row([[s, s, s] for s in still], gts, ns=(1, 3))
+    assert t5["best_of_1_ade"] == pytest.approx(row_still["ade"])
+    text = format_table3({"still": row_still, "mean": row_mean}) + format_table5({"still": t5})
+    assert "3D ADE" in text and "best-of-3" in text
+
+
+def test_recipes_ship_with_the_package():
+    from egotraj_models.cli import resolve_recipe
+
+    for name in ("seq2seq", "blip2-opt-2.7b", "llava-1.5-7b", "qwen2-vl-2b"):
+        r = Recipe.load(resolve_recipe(f"recipes/{name}.yaml"))
+        assert r.epochs == 30 and r.batch_size == 8 and r.warmup_epochs == 4
+        if name != "seq2seq":
+            assert r.lr_llm == 2e-5 and r.lr_other == 2e-4 and r.freeze_vision
