@@ -5,7 +5,8 @@ description (a sentence embedding) and image features.
 Pose features per step: ``[x, y, z, cos r, sin r, cos p, sin p, cos y, sin y]`` each normalised to
 [0, 1] (positions by the training bounds, angles by ``(v + 1) / 2``), roll/pitch/yaw extrinsic xyz of
 the rotation relative to t=0, first-frame camera coordinates. The head predicts a Gaussian (mean and
-log-std) per feature: greedy decoding uses the mean, sampling draws from it (best-of-N).
+log-std) per feature, trained with the Gaussian NLL plus a weighted squared error of the mean: greedy
+decoding uses the mean, sampling draws from it (best-of-N).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ class Seq2SeqConfig:
     image_size: int = 64
     pos_low: tuple[float, float, float] = (-1.0, -1.0, 0.0)
     pos_high: tuple[float, float, float] = (1.0, 1.0, 2.0)
+    mse_weight: float = 10.0  # weight of the squared error of the mean beside the Gaussian NLL
 
 
 def pose_features(positions: np.ndarray, rotvecs: np.ndarray, cfg: Seq2SeqConfig) -> np.ndarray:
@@ -76,9 +78,11 @@ class Seq2SeqTrajectory(nn.Module):
         h = self.decoder(x, mem, tgt_mask=causal, tgt_is_causal=True)
         mean, log_std = self.head(h).chunk(2, -1)
         log_std = log_std.clamp(-7, 2)
-        nll = 0.5 * ((poses[:, 1:] - torch.sigmoid(mean)) / log_std.exp()) ** 2 + log_std
+        err = poses[:, 1:] - torch.sigmoid(mean)
+        nll = 0.5 * (err / log_std.exp()) ** 2 + log_std
+        per_step = nll.mean(-1) + self.cfg.mse_weight * (err**2).mean(-1)  # NLL for sampling, MSE for the mean
         m = torch.ones(B, T - 1, device=poses.device) if mask is None else mask[:, 1:].float()
-        loss = (nll.mean(-1) * m).sum() / m.sum().clamp(min=1)
+        loss = (per_step * m).sum() / m.sum().clamp(min=1)
         return {"loss": loss}
 
     @torch.no_grad()

@@ -363,3 +363,21 @@ def test_publish_against_a_loopback_hub(dataset, monkeypatch):
     assert {"README.md", "manifest.json", "stats.json"} <= uploaded
     assert {f"data/{p.name}" for p in (out / "data").glob("*.tar")} <= uploaded
     assert not any(".work" in u or "failures" in u for u in uploaded)
+
+
+def test_train_and_eval_cli_on_the_built_dataset(dataset, tmp_path, capsys):
+    pytest.importorskip("torch", reason="install egotraj[models]")
+    from egotraj_data.cli import main
+
+    out, _ = dataset
+    run = tmp_path / "run"
+    assert main(["train", "--config", "recipes/seq2seq.yaml", "--data", str(out), "--output-dir", str(run),
+                 "--epochs", "2"]) == 0
+    assert main(["eval", "--model", str(run), "--data", str(out), "--split", "test", "--samples", "3",
+                 "--json", str(tmp_path / "eval.json")]) == 0
+    res = json.loads((tmp_path / "eval.json").read_text())
+    assert set(res["table3"]) == {"run", "still", "mean_training_trajectory"}
+    for row in res["table3"].values():
+        assert {"ade", "fde", "ade_2d", "fde_2d", "gd", "n_malformed"} <= set(row)
+    assert "best_of_3_ade" in res["table5"]["run"]
+    assert "Tab. 3" in capsys.readouterr().out
