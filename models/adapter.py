@@ -50,10 +50,11 @@ class TrajectoryVLM:
     """
 
     def __init__(self, model, tokenizer, image_processor, traj_tokenizer: TrajectoryTokenizer, *,
-                 max_steps: int = 20, initial_pose: bool = False, prompt: str = PROMPT):
+                 max_steps: int = 20, initial_pose: bool = False, prompt: str = PROMPT, depth: bool = False):
         self.model, self.tokenizer, self.image_processor = model, tokenizer, image_processor
         self.traj, self.max_steps, self.initial_pose, self.prompt = traj_tokenizer, max_steps, initial_pose, prompt
         self.family = detect_family(model)
+        self.depth = depth
         self.vocab = traj_tokenizer.add_to(tokenizer)
         if tokenizer.pad_token_id is None or tokenizer.eos_token_id is None:
             raise ValueError("the tokenizer needs pad and eos tokens")
@@ -69,6 +70,11 @@ class TrajectoryVLM:
         else:
             self.image_token_id = cfg.image_token_id
             self.vision_start, self.vision_end = cfg.vision_start_token_id, cfg.vision_end_token_id
+        if depth:  # the paper's extension: depth through a copy of the image encoder, features concatenated
+            from egotraj_models.depth import add_depth_encoder
+
+            add_depth_encoder(model, self.family)
+            self.n_image_tokens *= 2
 
     # ------------------------------------------------------------------------------------ format
     def trajectory_6d(self, record: dict) -> np.ndarray:
@@ -97,6 +103,13 @@ class TrajectoryVLM:
 
     def encode(self, record: dict, *, with_target: bool = True) -> Encoded:
         placeholders, image = self._image(record["image"])
+        if self.depth:
+            import torch
+            from egotraj_models.depth import depth_to_image
+
+            _, d = self._image(depth_to_image(record["depth"]))
+            image = {"pixel_values": torch.cat([image["pixel_values"], d["pixel_values"]], dim=1)}
+            placeholders = [self.image_token_id] * self.n_image_tokens
         prompt = placeholders + self.prompt_ids(record)
         target = self.target_ids(record) if with_target else []
         return Encoded(prompt + target, [IGNORE] * len(prompt) + target, image)

@@ -11,69 +11,15 @@ tokenizers = pytest.importorskip("tokenizers")
 
 from egotraj_models import TrajectoryTokenizer  # noqa: E402
 from egotraj_models.adapter import IGNORE, TrajectoryVLM  # noqa: E402
-
-SPECIAL = ["<pad>", "<unk>", "<s>", "</s>", "<image>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>",
-           "<|video_pad|>"]
+from egotraj_models.tiny import SPECIAL, tiny_text_tokenizer, tiny_vlm  # noqa: E402, F401
 
 
 @pytest.fixture(scope="module")
 def text_tokenizer():
-    from tokenizers import decoders, models, pre_tokenizers, trainers
-    from transformers import PreTrainedTokenizerFast
-
-    corpus = [f"Action description: object {i} moves left right up down\nTrajectory:" for i in range(50)]
-    bpe = tokenizers.Tokenizer(models.BPE(unk_token="<unk>"))
-    bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
-    bpe.decoder = decoders.ByteLevel()
-    bpe.train_from_iterator(corpus, trainers.BpeTrainer(vocab_size=320, special_tokens=SPECIAL,
-                                                        initial_alphabet=pre_tokenizers.ByteLevel.alphabet()))
-    return lambda: PreTrainedTokenizerFast(tokenizer_object=bpe, bos_token="<s>", eos_token="</s>",
-                                           unk_token="<unk>", pad_token="<pad>")
+    return tiny_text_tokenizer
 
 
-def build(family: str, tok):
-    torch.manual_seed(0)
-    V = len(tok)
-    ids = {t: tok.convert_tokens_to_ids(t) for t in SPECIAL}
-    text = dict(vocab_size=V, hidden_size=32, num_hidden_layers=2, num_attention_heads=2, max_position_embeddings=256,
-                pad_token_id=ids["<pad>"], bos_token_id=ids["<s>"], eos_token_id=ids["</s>"])
-    if family == "blip2":
-        from transformers import Blip2Config, Blip2ForConditionalGeneration, BlipImageProcessorPil
-
-        cfg = Blip2Config(vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                                             num_attention_heads=2, image_size=32, patch_size=8),
-                          qformer_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                                              num_attention_heads=2, encoder_hidden_size=32, vocab_size=V),
-                          text_config=dict(model_type="opt", ffn_dim=64, word_embed_proj_dim=32, **text),
-                          num_query_tokens=4, image_token_index=ids["<image>"])
-        m = Blip2ForConditionalGeneration(cfg)
-        torch.nn.init.normal_(m.query_tokens, std=0.02)  # random init leaves them at zero (huge gradients)
-        return m, BlipImageProcessorPil(size={"height": 32, "width": 32})
-    if family == "llava":
-        from transformers import (
-            CLIPImageProcessorPil,
-            CLIPVisionConfig,
-            LlamaConfig,
-            LlavaConfig,
-            LlavaForConditionalGeneration,
-        )
-
-        vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                              image_size=32, patch_size=8)
-        tc = LlamaConfig(intermediate_size=64, num_key_value_heads=1, **text)
-        m = LlavaForConditionalGeneration(LlavaConfig(vision_config=vc, text_config=tc, image_token_id=ids["<image>"],
-                                                      vision_feature_layer=-1, vision_feature_select_strategy="default"))
-        return m, CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
-    from transformers import Qwen2VLConfig, Qwen2VLForConditionalGeneration, Qwen2VLImageProcessor
-
-    cfg = Qwen2VLConfig(vision_config=dict(depth=2, embed_dim=32, hidden_size=32, num_heads=2, patch_size=14,
-                                           spatial_merge_size=2, temporal_patch_size=2),
-                        text_config=dict(intermediate_size=64, num_key_value_heads=1,
-                                         rope_parameters={"rope_type": "default", "rope_theta": 1e4,
-                                                          "mrope_section": [2, 3, 3]}, **text),
-                        image_token_id=ids["<|image_pad|>"], vision_start_token_id=ids["<|vision_start|>"],
-                        vision_end_token_id=ids["<|vision_end|>"], video_token_id=ids["<|video_pad|>"])
-    return Qwen2VLForConditionalGeneration(cfg), Qwen2VLImageProcessor(min_pixels=56 * 56, max_pixels=56 * 56)
+build = tiny_vlm
 
 
 def records(n: int, T: int = 3, seed: int = 0):
@@ -196,3 +142,30 @@ def test_vlm_recipe_trains_with_trainer_and_reloads(text_tokenizer, tmp_path):
     greedy, sampled = model_predictions(out, recs[:2], samples=2, top_p=0.9, max_steps=2)
     assert len(greedy) == 2 and len(sampled[0]) == 2
     assert all(p is None or p.shape[1] == 6 for p in greedy)
+
+
+@pytest.mark.parametrize("family", ["blip2", "llava"])
+def test_depth_goes_through_a_copy_of_the_image_encoder(family, text_tokenizer):
+    tok = text_tokenizer()
+    model, improc = build(family, tok)
+    recs = records(2)
+    for r in recs:
+        r["depth"] = (np.random.default_rng(0).random((40, 40)) * 2000 + 300).astype(np.uint16)
+    plain = TrajectoryVLM(model, text_tokenizer(), improc, fitted(recs)).n_image_tokens
+    vlm = TrajectoryVLM(model, tok, improc, fitted(recs), depth=True)
+    assert vlm.n_image_tokens == 2 * plain
+    batch = vlm.collate(recs)
+    assert batch["pixel_values"].shape[1] == 6
+    out = model(**batch)
+    out.loss.backward()
+    enc = model.depth_encoder
+    grads = [p.grad for p in enc.parameters() if p.grad is not None]
+    assert grads and any(g.abs().sum() > 0 for g in grads)  # the depth copy is trained
+    tower = "vision_tower" if family == "llava" else "vision_model"
+    original = (model.model if family == "llava" else model)._modules[tower]
+    assert enc[tower] is not original  # a copy, not the RGB encoder
+    with torch.no_grad():
+        a = model(**batch).logits
+        recs2 = [{**r, "depth": (r["depth"] // 2).astype(np.uint16)} for r in recs]
+        b = model(**vlm.collate(recs2)).logits
+    assert (a - b).abs().max() > 1e-5  # depth changes the output
