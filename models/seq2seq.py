@@ -1,5 +1,5 @@
 """The Seq2Seq baseline (paper appendix): a transformer (4 layers, 4 heads, hidden 256) with an MLP head
-that predicts the next pose autoregressively from the initial pose, conditioned on the action
+that predicts the next pose (as a bounded residual step from the previous one) autoregressively from the initial pose, conditioned on the action
 description (a sentence embedding) and image features.
 
 Pose features per step: ``[x, y, z, cos r, sin r, cos p, sin p, cos y, sin y]`` each normalised to
@@ -66,6 +66,11 @@ class Seq2SeqTrajectory(nn.Module):
         self.decoder = nn.TransformerDecoder(layer, cfg.layers)
         self.head = nn.Sequential(nn.Linear(H, H), nn.GELU(), nn.Linear(H, 18))  # mean and log-std of 9 features
 
+    @staticmethod
+    def _step(prev, raw):
+        """Residual update: the next pose is the previous one plus a bounded step (easier than absolute poses)."""
+        return (prev + 0.1 * torch.tanh(raw)).clamp(0, 1)
+
     def _memory(self, text, image, pose0):
         return torch.stack([self.text(text), self.image(image), self.pose_in(pose0)], 1)
 
@@ -76,9 +81,9 @@ class Seq2SeqTrajectory(nn.Module):
         x = self.pose_in(poses[:, :-1]) + self.step(torch.arange(T - 1, device=poses.device))
         causal = nn.Transformer.generate_square_subsequent_mask(T - 1, device=poses.device)
         h = self.decoder(x, mem, tgt_mask=causal, tgt_is_causal=True)
-        mean, log_std = self.head(h).chunk(2, -1)
+        raw, log_std = self.head(h).chunk(2, -1)
         log_std = log_std.clamp(-7, 2)
-        err = poses[:, 1:] - torch.sigmoid(mean)
+        err = poses[:, 1:] - self._step(poses[:, :-1], raw)
         nll = 0.5 * (err / log_std.exp()) ** 2 + log_std
         per_step = nll.mean(-1) + self.cfg.mse_weight * (err**2).mean(-1)  # NLL for sampling, MSE for the mean
         m = torch.ones(B, T - 1, device=poses.device) if mask is None else mask[:, 1:].float()
@@ -94,8 +99,8 @@ class Seq2SeqTrajectory(nn.Module):
             x = self.pose_in(torch.stack(seq, 1)) + self.step(torch.arange(len(seq), device=pose0.device))
             causal = nn.Transformer.generate_square_subsequent_mask(len(seq), device=pose0.device)
             h = self.decoder(x, mem, tgt_mask=causal, tgt_is_causal=True)[:, -1]
-            mean, log_std = self.head(h).chunk(2, -1)
-            nxt = torch.sigmoid(mean)
+            raw, log_std = self.head(h).chunk(2, -1)
+            nxt = self._step(seq[-1], raw)
             if sample:
                 noise = torch.randn(nxt.shape, generator=generator, device=nxt.device)
                 nxt = (nxt + noise * log_std.clamp(-7, 2).exp()).clamp(0, 1)
