@@ -67,7 +67,31 @@ class EgoTrajDataset:
         return len(self.hf)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        return from_sample(self.hf[int(i)], decode_images=self.decode_images)
+        return from_sample(self._row(int(i)), decode_images=self.decode_images)
+
+    def _row(self, i: int) -> dict[str, Any]:
+        """One row straight from the Arrow table (3x cheaper than ``datasets``' numpy formatter)."""
+        import pyarrow as pa
+
+        table = getattr(self.hf.data, "table", None)
+        if table is None or self.hf._indices is not None:  # a shuffled / selected view: the general path
+            return self.hf[i]
+        if not -len(self) <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} rows")
+        r = table.slice(i % len(self), 1)
+        out: dict[str, Any] = {}
+        for name in r.column_names:
+            c = r.column(name)
+            c = c.chunk(0) if c.num_chunks == 1 else c.combine_chunks()
+            if c.null_count:
+                out[name] = None
+            elif isinstance(c.type, pa.ExtensionType):  # Array2D / Array3D
+                out[name] = c.to_numpy()[0]
+            elif pa.types.is_list(c.type) or pa.types.is_large_list(c.type):
+                out[name] = c.flatten().to_numpy(zero_copy_only=False)
+            else:
+                out[name] = c[0].as_py()
+        return out
 
     def __iter__(self):
         for i in range(len(self)):
