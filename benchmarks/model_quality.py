@@ -6,7 +6,7 @@ training trajectory", Tab. 5 (best-of-1/3/10), and a data-scaling run over train
 1.0/0.5/0.1/0.05/0.01 with a PNG plot. Targets: Seq2Seq ADE >= 30 % lower than the better text-blind
 baseline; best-of-10 below best-of-1.
 
-Run: ``python benchmarks/model_quality.py [--train 400 --test 100 --epochs 30] [--plot scaling.png]``.
+Run: ``python benchmarks/model_quality.py [--train 1200 --test 100 --epochs 15] [--plot scaling.png]``.
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ def main() -> None:
     from egotraj_models.train import Recipe, train
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--train", type=int, default=400)
+    ap.add_argument("--train", type=int, default=1200)
     ap.add_argument("--test", type=int, default=100)
-    ap.add_argument("--epochs", type=float, default=30)
+    ap.add_argument("--epochs", type=float, default=15)
     ap.add_argument("--plot", type=Path, default=Path("benchmarks/model_scaling.png"))
     ap.add_argument("--no-scaling", action="store_true")
     args = ap.parse_args()

@@ -97,17 +97,18 @@ def test_no_ground_truth_waypoint_leaks_into_the_prompt(text_tokenizer):
     assert len(bins & set(vlm2.prompt_ids(recs[0]))) > 0 and traj.parse(vlm2.target_ids(recs[0])).trajectory.shape[0] == 4
 
 
-def test_overfits_eight_samples_to_within_one_bin(text_tokenizer):
+@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl"])
+def test_overfits_eight_samples_to_within_one_bin(family, text_tokenizer):
     """A real learning test: greedy decoding reproduces the 8 training trajectories."""
     tok = text_tokenizer()
-    model, improc = build("llava", tok)
+    model, improc = build(family, tok)
     recs = records(8, T=2)
     traj = fitted(recs)
     vlm = TrajectoryVLM(model, tok, improc, traj)
     batch = vlm.collate(recs)
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     model.train()
-    for _ in range(300):
+    for _ in range(600):
         loss = model(**batch).loss
         opt.zero_grad()
         loss.backward()
