@@ -104,12 +104,3 @@ def rle_encode(mask: np.ndarray) -> list[int]:
     out[0::2] = starts + 1
     out[1::2] = ends - starts
     return out.tolist()
-
-
-def rle_decode(rle: list[int], height: int, width: int) -> np.ndarray:
-    """Inverse of :func:`rle_encode` (1-based starts, as HOT3D's ``decode_binary_mask_rle``)."""
-    flat = np.zeros(height * width, dtype=bool)
-    r = np.asarray(rle, dtype=np.int64)
-    for s, n in zip(r[0::2] - 1, r[1::2]):
-        flat[s : s + n] = True
-    return flat.reshape(height, width)

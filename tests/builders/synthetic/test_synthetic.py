@@ -14,11 +14,12 @@ import pytest
 pytest.importorskip("open3d", reason="install egotraj[build]")
 cv2 = pytest.importorskip("cv2", reason="install egotraj[build]")
 
+from egotraj_builders.readers.hot3d import rle_decode  # noqa: E402
 from egotraj_builders.synthetic import motion, truth  # noqa: E402
 from egotraj_builders.synthetic.clip_layout import write_clip  # noqa: E402
 from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d  # noqa: E402
 from egotraj_builders.synthetic.hot3d_layout import write_hot3d  # noqa: E402
-from egotraj_builders.synthetic.io import rle_decode, rle_encode  # noqa: E402
+from egotraj_builders.synthetic.io import rle_encode  # noqa: E402
 from egotraj_builders.synthetic.noise import MonocularDepthNoise  # noqa: E402
 from egotraj_builders.synthetic.world import TakeConfig, sample_take  # noqa: E402
 
