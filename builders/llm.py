@@ -146,10 +146,10 @@ def draw_index(frame: np.ndarray, index: int) -> np.ndarray:
 
 
 def _image_part(rgb: np.ndarray) -> dict:
-    import cv2
+    from egotraj_builders.images import jpeg_bytes
 
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, 85])
-    return {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + base64.b64encode(buf).decode()}}
+    data = base64.b64encode(jpeg_bytes(rgb, 85)).decode()
+    return {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + data}}
 
 
 def localize_action(client: ChatClient, frames, times, text: str, object_name: str | None,

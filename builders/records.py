@@ -5,31 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from egotraj_builders.images import depth_png_bytes, jpeg_bytes, png_bytes
 
 from egotraj_data import __version__
-from egotraj_data.conventions import DEPTH_SCALE_MM
 from egotraj_data.schema import validate
 from egotraj_data.text import extract_verb, normalize_description
-
-
-def _jpeg(rgb: np.ndarray, quality: int = 90) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(rgb[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality])
-    return buf.tobytes()
-
-
-def _png(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    return buf.tobytes()
-
-
-def depth_png(depth_m: np.ndarray) -> bytes:
-    """Metres (NaN = none) -> 16-bit PNG millimetres (0 = none)."""
-    mm = np.where(np.isfinite(depth_m), np.round(depth_m * DEPTH_SCALE_MM), 0)
-    return _png(np.clip(mm, 0, 65535).astype(np.uint16))
 
 
 def make_record(task, clip, traj: dict, *, depth0: np.ndarray, mask: np.ndarray, points: np.ndarray,
@@ -48,8 +28,8 @@ def make_record(task, clip, traj: dict, *, depth0: np.ndarray, mask: np.ndarray,
         "object_name": object_name or "", "is_rigid": bool(is_rigid),
         "fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
         "width": int(clip.rgb.shape[2]), "height": int(clip.rgb.shape[1]),
-        "image": _jpeg(clip.rgb[0], jpeg_quality), "depth": depth_png(depth0),
-        "mask": _png(mask.astype(np.uint8) * 255), "points": points.astype(np.float32),
+        "image": jpeg_bytes(clip.rgb[0], jpeg_quality), "depth": depth_png_bytes(depth0),
+        "mask": png_bytes(mask.astype(np.uint8) * 255), "points": points.astype(np.float32),
         "positions": np.asarray(traj["positions"], np.float32), "rotvecs": np.asarray(traj["rotvecs"], np.float32),
         "quaternions": np.asarray(traj["quaternions"], np.float32), "init_bbox": np.asarray(init_bbox, np.float32),
         "camera_poses": np.asarray(traj["camera_poses"], np.float32),

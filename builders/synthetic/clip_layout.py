@@ -13,8 +13,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from egotraj_builders.images import depth_png_bytes, jpeg_bytes, png_bytes
 from egotraj_builders.synthetic import truth
-from egotraj_builders.synthetic.io import depth_png_bytes, jpeg_bytes, png_bytes, write_bytes, write_json
+from egotraj_builders.synthetic.io import JPEG_QUALITY, write_bytes, write_json
 from egotraj_builders.synthetic.noise import MonocularDepthNoise
 from egotraj_builders.synthetic.world import TakeConfig, sample_take
 from tqdm import tqdm
@@ -39,7 +40,7 @@ def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: f
     for j, i in enumerate(tqdm(frames, desc="render clip", disable=not progress)):
         fr = take.render_frame(int(i))
         first = first or fr
-        write_bytes(out / "rgb" / f"{j:06d}.jpg", jpeg_bytes(fr.rgb))
+        write_bytes(out / "rgb" / f"{j:06d}.jpg", jpeg_bytes(fr.rgb, JPEG_QUALITY))
         if depth:
             d = noise.apply(fr.depth, int(i)) if noise else fr.depth
             write_bytes(out / "depth" / f"{j:06d}.png", depth_png_bytes(d))

@@ -19,7 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from egotraj_builders.synthetic.io import TarWriter, jpeg_bytes, rle_encode, write_json
+from egotraj_builders.images import jpeg_bytes
+from egotraj_builders.synthetic.io import JPEG_QUALITY, TarWriter, rle_encode, write_json
 from egotraj_builders.synthetic.sidecar import write_frame_truth, write_take_truth
 from egotraj_builders.synthetic.world import TakeConfig, sample_take
 from tqdm import tqdm
@@ -115,7 +116,7 @@ def _write_clip_tar(out, clip_id, take, bop, seq, stamps, progress) -> None:
             frame = take.render_frame(i)
             write_frame_truth(gt_root, i, frame)
             key = f"{i:06d}"
-            tar.add(f"{key}.image_{STREAM}.jpg", jpeg_bytes(frame.rgb))
+            tar.add(f"{key}.image_{STREAM}.jpg", jpeg_bytes(frame.rgb, JPEG_QUALITY))
             cams = {STREAM: {"calibration": calib, "T_world_from_camera": _pose_dict(take.camera[i])}}
             tar.add(f"{key}.cameras.json", _js(cams))
             tar.add(f"{key}.objects.json", _js(_objects(take, bop, i, frame, K)))

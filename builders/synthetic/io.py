@@ -1,4 +1,5 @@
-"""Deterministic file writers shared by the synthetic layouts: JSON, images, MP4, tar members, RLE masks."""
+"""Deterministic file writers shared by the synthetic layouts: JSON, MP4, tar members, RLE masks
+(images are encoded by :mod:`egotraj_builders.images`)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from egotraj_data.conventions import DEPTH_SCALE_MM
-
 JPEG_QUALITY = 95
 
 
@@ -21,30 +20,6 @@ def write_json(path: Path, obj) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
     os.replace(tmp, path)
-
-
-def jpeg_bytes(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
-    if not ok:
-        raise RuntimeError("JPEG encoding failed")
-    return buf.tobytes()
-
-
-def png_bytes(img: np.ndarray) -> bytes:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img[..., ::-1] if img.ndim == 3 else img)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
-def depth_png_bytes(depth_m: np.ndarray) -> bytes:
-    """Metres (0 = none) -> 16-bit PNG of millimetres, rounded; > 65.535 m saturates."""
-    mm = np.clip(np.round(np.asarray(depth_m, dtype=np.float64) * DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
-    return png_bytes(mm)
 
 
 def write_bytes(path: Path, data: bytes) -> None:

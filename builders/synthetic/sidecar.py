@@ -14,7 +14,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
-from egotraj_builders.synthetic.io import depth_png_bytes, png_bytes, write_bytes, write_json
+from egotraj_builders.images import depth_png_bytes, png_bytes
+from egotraj_builders.synthetic.io import write_bytes, write_json
 from egotraj_builders.synthetic.render import Frame
 from egotraj_builders.synthetic.world import Take
 
