@@ -48,6 +48,10 @@ COMMANDS: tuple[Command, ...] = (
             "egotraj_models.cli:run_train", "egotraj_models.cli:args_train", extra="models"),
     Command("eval", "evaluate a trained model: Tab. 3 (ADE/FDE 3D and 2D, GD) and Tab. 5 (best-of-N)",
             "egotraj_models.cli:run_eval", "egotraj_models.cli:args_eval", extra="models"),
+    Command("eval-caption", "evaluate captioners with / without trajectories: Tab. 7 (Sim_v, METEOR, BLEU-4)",
+            "egotraj_models.cli:run_eval_caption", "egotraj_models.cli:args_eval_caption", extra="caption"),
+    Command("setup-wordnet", "install WordNet 3.0 for the METEOR / verb metrics without nltk's downloader",
+            "egotraj_models.cli:run_setup_wordnet", "egotraj_models.cli:args_setup_wordnet", extra="caption"),
 )
 
 

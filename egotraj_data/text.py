@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 _SUBJECT_PREFIX = re.compile(r"^\s*(?:#\s*)?C\s+(?:C\s+)?", flags=re.IGNORECASE)
 
@@ -57,11 +58,13 @@ def lemma_3sg(word: str) -> str:
     return w
 
 
-def extract_verb(text: str) -> str:
+def extract_verb(text: str, lemmatize: Callable[[str], str] = lemma_3sg) -> str:
     """Main verb lemma of an Ego-Exo4D description, phrasal particle kept.
 
     The verb is the first word after the subject marker; a following particle joins it when the pair
     is a known phrasal verb, or when the particle follows the object ("picks the cup up").
+    ``lemmatize`` maps the verb's surface form to its lemma: the rule table here by default, WordNet's
+    ``morphy`` in ``egotraj_models.caption_metrics`` (which the caption metrics use).
 
     Example:
         >>> extract_verb("C picks up the mug from the table.")
@@ -72,7 +75,7 @@ def extract_verb(text: str) -> str:
     words = re.findall(r"[a-zA-Z']+", normalize_description(text))
     if not words:
         return ""
-    verb = lemma_3sg(words[0])
+    verb = lemmatize(words[0].lower())
     rest = [w.lower() for w in words[1:]]
     if rest and (verb, rest[0]) in _PHRASAL:
         return f"{verb} {rest[0]}"

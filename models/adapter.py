@@ -24,10 +24,13 @@ PROMPT = "Action description: {text}\nTrajectory:"
 
 def detect_family(model) -> str:
     name = type(model).__name__.lower()
+    if name == "pointcloudlm":
+        return "point"
     for fam in ("blip2", "llava", "qwen2_vl", "qwen2vl"):
         if fam in name:
             return "qwen2_vl" if fam == "qwen2vl" else fam
-    raise ValueError(f"unsupported model class {type(model).__name__}; supported: BLIP-2, LLaVA, Qwen2-VL")
+    raise ValueError(f"unsupported model class {type(model).__name__}; supported: BLIP-2, LLaVA, Qwen2-VL, "
+                     "PointCloudLM (egotraj_models.pointcloud)")
 
 
 @dataclass
@@ -62,6 +65,10 @@ class TrajectoryVLM:
         cfg = model.config
         if self.family == "blip2":
             self.image_token_id, self.n_image_tokens = cfg.image_token_index, cfg.num_query_tokens
+        elif self.family == "point":  # the object's first-frame cloud in place of the image
+            self.image_token_id, self.n_image_tokens = model.point_token_id, model.n_groups
+            if depth:
+                raise ValueError("depth=True is for image models; a point cloud already carries the depth")
         elif self.family == "llava":
             v = cfg.vision_config
             self.image_token_id = cfg.image_token_id
@@ -90,6 +97,13 @@ class TrajectoryVLM:
     def target_ids(self, record: dict) -> list[int]:
         return self.traj.to_vocab_ids(self.trajectory_6d(record)) + [self.tokenizer.eos_token_id]
 
+    def _visual(self, record: dict) -> tuple[list[int], dict]:
+        if self.family == "point":
+            from egotraj_models.pointcloud import cloud_tensor
+
+            return [self.image_token_id] * self.n_image_tokens, {"points": cloud_tensor(record)}
+        return self._image(record["image"])
+
     def _image(self, image: np.ndarray) -> tuple[list[int], dict]:
         if self.family == "qwen2_vl":
             out = self.image_processor(images=[image], return_tensors="pt")
@@ -102,7 +116,7 @@ class TrajectoryVLM:
         return [self.image_token_id] * self.n_image_tokens, {"pixel_values": out["pixel_values"]}
 
     def encode(self, record: dict, *, with_target: bool = True) -> Encoded:
-        placeholders, image = self._image(record["image"])
+        placeholders, image = self._visual(record)
         if self.depth:
             import torch
             from egotraj_models.depth import depth_to_image
@@ -134,9 +148,9 @@ class TrajectoryVLM:
         batch = {"input_ids": ids, "attention_mask": mask}
         if with_target:
             batch["labels"] = labels
-        batch["pixel_values"] = torch.cat([e.image["pixel_values"] for e in enc])
+        for key in enc[0].image:  # pixel_values (+ image_grid_thw), or points
+            batch[key] = torch.cat([e.image[key] for e in enc])
         if self.family == "qwen2_vl":
-            batch["image_grid_thw"] = torch.cat([e.image["image_grid_thw"] for e in enc])
             batch["mm_token_type_ids"] = (ids == self.image_token_id).int()
         return batch
 

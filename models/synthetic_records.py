@@ -8,13 +8,14 @@ from dataclasses import replace
 import numpy as np
 
 
-def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "train") -> list[dict]:
+def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "train", n_points: int = 512) -> list[dict]:
     """``n`` records with ``positions``, ``rotvecs`` (first-frame camera, relative to t=0), the first frame,
-    intrinsics and the description; 20 fps over each action's span."""
+    the object's first-frame cloud ``points`` ((n_points, 6): xyz metres + rgb), intrinsics and the
+    description; 20 fps over each action's span."""
     from egotraj_builders.stages.poses import trajectory_from_poses
     from egotraj_builders.synthetic.world import TakeConfig, sample_take
 
-    from egotraj_data.geometry import transform_points
+    from egotraj_data.geometry import backproject_depth, transform_points
     from egotraj_data.text import extract_verb, normalize_description
 
     cfg = TakeConfig(width=size, height=size, supersample=1, actions=1, fps=20.0, towel_prob=0.0)
@@ -32,10 +33,18 @@ def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "tr
         c0 = transform_points(np.linalg.inv(take.camera[fr[0]]), c_world[None])[0]
         gt = trajectory_from_poses(take.camera[fr], take.poses[a.body][fr], c0)
         K = take.K
+        frame = take.render_frame(int(fr[0]))
+        sel = (frame.instance == body.instance_id) & (frame.depth > 0)
+        pts, _ = backproject_depth(np.where(sel, frame.depth, 0.0), K)
+        cloud = np.concatenate([pts[sel], frame.rgb[sel] / 255.0], 1)
+        idx = np.linspace(0, len(cloud) - 1, n_points).round().astype(int) if len(cloud) else None
+        if idx is None:
+            continue
         out.append({"key": f"synth_{seed}_{i:05d}", "split": split, "action_description": a.text,
                     "action_normalized": normalize_description(a.text), "verb": extract_verb(a.text),
                     "object_name": a.object_name, "positions": gt["positions"].astype(np.float32),
-                    "rotvecs": gt["rotvecs"].astype(np.float32), "image": take.render_frame(int(fr[0])).rgb,
+                    "rotvecs": gt["rotvecs"].astype(np.float32), "image": frame.rgb,
+                    "points": cloud[idx].astype(np.float32),
                     "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "width": size, "height": size,
                     "motion": a.verb})
     return out

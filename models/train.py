@@ -4,7 +4,7 @@ A recipe names the model (a local path or Hub id the user supplies; nothing is d
 the data, and the paper's optimisation: AdamW with lr 2e-5 for the LLM and 2e-4 for everything else
 (two parameter groups), linear warm-up over 4 epochs, 30 epochs, batch 8, vision encoders frozen, LLM
 unfrozen, optional LoRA (peft), bf16 when a GPU is there, and the checkpoint with the best validation
-ADE kept. Multi-GPU: ``accelerate launch -m egotraj_data.cli train --config ...``.
+ADE kept (validation Sim_v for ``task: caption``, the description-generation task of Tab. 7). Multi-GPU: ``accelerate launch -m egotraj_data.cli train --config ...``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,10 @@ import numpy as np
 class Recipe:
     model: str  # "seq2seq", or a path / Hub id of a BLIP-2, LLaVA or Qwen2-VL checkpoint
     data: str  # dataset directory or Hub id
+    task: str = "trajectory"  # "trajectory" (generate trajectories) or "caption" (generate descriptions)
+    with_trajectory: bool = True  # caption task: the trajectory's tokens in the prompt
+    visual: str = "image"  # "image" (the VLM's), or "points": a PointCloudLM over the causal LM in `model`
+    max_new_tokens: int = 32  # caption task: generation budget
     output_dir: str = "runs/egotraj"
     epochs: float = 30
     batch_size: int = 8
@@ -115,6 +119,8 @@ def train(recipe: Recipe, *, train_records: list[dict] | None = None, val_record
     out.mkdir(parents=True, exist_ok=True)
     (out / "recipe.json").write_text(json.dumps(asdict(recipe), indent=1))
     if recipe.model == "seq2seq":
+        if recipe.task != "trajectory":
+            raise ValueError(f"recipe {recipe.output_dir}: the Seq2Seq baseline only generates trajectories")
         from egotraj_models.seq2seq_train import train_seq2seq
 
         return train_seq2seq(recipe, train_records, val_records, out)

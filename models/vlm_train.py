@@ -7,14 +7,22 @@ from pathlib import Path
 
 import numpy as np
 
-LLM_MARKERS = ("language_model", "lm_head")
+LLM_MARKERS = ("language_model", "lm_head")  # + PointCloudLM's "lm." prefix
 VISION_MARKERS = ("vision_model", "vision_tower", "visual", "vision_encoder")
 
 
-def load_vlm(path: str):
-    """Model, tokenizer and image processor from a local path or Hub id (the user supplies the weights)."""
+def load_vlm(path: str, *, points: bool = False):
+    """Model, tokenizer and image processor (``None`` for point-cloud models) from a local path or Hub id
+    (the user supplies the weights). ``points``: build a :class:`PointCloudLM` over the causal LM at ``path``;
+    a directory holding ``point_lm.json`` is always loaded as one."""
     from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
 
+    if (Path(path) / "point_lm.json").exists() or points:
+        from egotraj_models.pointcloud import PointCloudLM
+
+        if (Path(path) / "point_lm.json").exists():
+            return PointCloudLM.from_pretrained(path), AutoTokenizer.from_pretrained(path), None
+        return (*PointCloudLM.from_lm(path), None)
     return (AutoModelForImageTextToText.from_pretrained(path), AutoTokenizer.from_pretrained(path),
             AutoImageProcessor.from_pretrained(path))
 
@@ -23,34 +31,55 @@ def save_vlm(vlm, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     vlm.model.save_pretrained(out)
     vlm.tokenizer.save_pretrained(out)
-    vlm.image_processor.save_pretrained(out)
+    if vlm.image_processor is not None:
+        vlm.image_processor.save_pretrained(out)
     vlm.traj.save(out / "trajectory_tokenizer.json")
 
 
-def load_trained(path: str | Path):
-    """A fine-tuned model directory written by :func:`train_vlm` -> a ready :class:`TrajectoryVLM`."""
+def make_adapter(model, tok, improc, traj, *, task: str = "trajectory", max_steps: int = 20,
+                 initial_pose: bool = False, with_trajectory: bool = True, max_new_tokens: int = 32):
+    """The adapter for ``task``: :class:`TrajectoryVLM` (generate trajectories) or :class:`CaptionVLM`."""
+    if task == "caption":
+        from egotraj_models.caption import CaptionVLM
+
+        return CaptionVLM(model, tok, improc, traj, max_steps=max_steps, with_trajectory=with_trajectory,
+                          max_new_tokens=max_new_tokens)
+    if task != "trajectory":
+        raise ValueError(f"task must be 'trajectory' or 'caption', got {task!r}")
     from egotraj_models.adapter import TrajectoryVLM
+
+    return TrajectoryVLM(model, tok, improc, traj, max_steps=max_steps, initial_pose=initial_pose)
+
+
+def load_trained(path: str | Path, **overrides):
+    """A fine-tuned model directory written by :func:`train_vlm` -> a ready adapter (``overrides``: e.g.
+    ``with_trajectory=False`` to evaluate a captioner without the trajectory in its prompt)."""
     from egotraj_models.tokenizer import TrajectoryTokenizer
 
+    meta_file = Path(path) / "egotraj_vlm.json"
+    if not meta_file.exists():
+        raise FileNotFoundError(f"{meta_file}: not a model directory written by egotraj train")
     model, tok, improc = load_vlm(str(path))
-    meta = json.loads((Path(path) / "egotraj_vlm.json").read_text())
-    return TrajectoryVLM(model, tok, improc, TrajectoryTokenizer.load(Path(path) / "trajectory_tokenizer.json"),
-                         max_steps=meta["max_steps"], initial_pose=meta["initial_pose"])
+    meta = {"task": "trajectory", **json.loads(meta_file.read_text()), **overrides}
+    return make_adapter(model, tok, improc, TrajectoryTokenizer.load(Path(path) / "trajectory_tokenizer.json"),
+                        **meta)
 
 
 def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
-    from egotraj_models.adapter import TrajectoryVLM
     from egotraj_models.tokenizer import TrajectoryTokenizer
     from egotraj_models.train import _ListDataset, _trainer
     from transformers import TrainerCallback
 
     from egotraj_data import metrics
 
-    model, tok, improc = load_vlm(recipe.model)
+    model, tok, improc = load_vlm(recipe.model, points=recipe.visual == "points")
     traj = TrajectoryTokenizer(recipe.n_bins, rotation=recipe.rotation)
     traj.fit([traj.to_6d(r["positions"][: recipe.max_steps_traj], r["rotvecs"][: recipe.max_steps_traj])
               for r in train_records])
-    vlm = TrajectoryVLM(model, tok, improc, traj, max_steps=recipe.max_steps_traj, initial_pose=recipe.initial_pose)
+    meta = {"task": recipe.task, "max_steps": recipe.max_steps_traj, "initial_pose": recipe.initial_pose}
+    if recipe.task == "caption":
+        meta.update(with_trajectory=recipe.with_trajectory, max_new_tokens=recipe.max_new_tokens)
+    vlm = make_adapter(model, tok, improc, traj, **meta)
     if recipe.freeze_vision:
         for name, p in model.named_parameters():
             if any(m in name for m in VISION_MARKERS):
@@ -62,25 +91,39 @@ def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
     llm, other = [], []
     for name, p in model.named_parameters():
         if p.requires_grad:
-            (llm if any(m in name for m in LLM_MARKERS) else other).append(p)
+            (llm if any(m in name for m in LLM_MARKERS) or name.startswith("lm.") else other).append(p)
     groups = [g for g in ({"params": llm, "lr": recipe.lr_llm, "weight_decay": recipe.weight_decay},
                           {"params": other, "lr": recipe.lr_other, "weight_decay": recipe.weight_decay}) if g["params"]]
-    best = {"ade": float("inf")}
-    (out / "egotraj_vlm.json").write_text(json.dumps({"max_steps": recipe.max_steps_traj,
-                                                      "initial_pose": recipe.initial_pose}))
+    (out / "egotraj_vlm.json").write_text(json.dumps(meta))
+    if recipe.task == "caption":  # checkpoint selection by validation Sim_v (the paper's verb metric)
+        from egotraj_models.caption import reference
+        from egotraj_models.caption_metrics import GloVe, sim_v
 
-    class BestADE(TrainerCallback):  # checkpoint selection by validation ADE (greedy decoding)
-        def on_epoch_end(self, args, state, control, **kw):
+        glove, name = GloVe(recipe.extra.get("glove")), "val_sim_v"
+
+        def loss() -> float:
+            return -sim_v(vlm.captions(val_records), [reference(r) for r in val_records], glove)["score"]
+    else:  # by validation ADE (greedy decoding)
+        name = "val_ade"
+
+        def loss() -> float:
             gens = vlm.generate(val_records)
             preds = [g[0].trajectory if g[0].ok else None for g in gens]
             gts = [r["positions"][: recipe.max_steps_traj] for r in val_records]
-            ade = metrics.ade(preds, gts, on_invalid="ignore") if any(p is not None for p in preds) else float("inf")
-            if (np.isfinite(ade) and ade < best["ade"]) or not (out / "config.json").exists():
-                best.update(ade=float(ade), epoch=state.epoch)
+            return metrics.ade(preds, gts, on_invalid="ignore") if any(p is not None for p in preds) else float("inf")
+
+    best = {"loss": float("inf")}
+
+    class KeepBest(TrainerCallback):
+        def on_epoch_end(self, args, state, control, **kw):
+            value = loss()
+            if (np.isfinite(value) and value < best["loss"]) or not (out / "config.json").exists():
+                best.update(loss=float(value), epoch=state.epoch)
                 save_vlm(vlm, out)
             vlm.model.train()
 
-    trainer = _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [BestADE()])
+    trainer = _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [KeepBest()])
     trainer.train()
-    (out / "best.json").write_text(json.dumps({"val_ade": best["ade"], "epoch": best.get("epoch")}))
+    value = -best["loss"] if recipe.task == "caption" else best["loss"]
+    (out / "best.json").write_text(json.dumps({name: value, "epoch": best.get("epoch")}))
     return out
