@@ -154,6 +154,12 @@ class TrajectoryVLM:
             batch["mm_token_type_ids"] = (ids == self.image_token_id).int()
         return batch
 
+    def on_device(self, batch: dict) -> dict:
+        """The batch's tensors moved to the model's device (the Trainer moves the model to the GPU; generation
+        in a validation callback gets CPU tensors from :meth:`collate`)."""
+        device = next(self.model.parameters()).device
+        return {k: v.to(device) for k, v in batch.items()}
+
     # -------------------------------------------------------------------------------- generation
     def generate(self, records: list[dict], *, do_sample: bool = False, top_p: float = 0.9,
                  num_samples: int = 1, max_steps: int | None = None, seed: int | None = None) -> list[list[ParsedTrajectory]]:
@@ -162,7 +168,7 @@ class TrajectoryVLM:
 
         if seed is not None:
             torch.manual_seed(seed)
-        batch = self.collate(records, with_target=False, pad_left=True)
+        batch = self.on_device(self.collate(records, with_target=False, pad_left=True))
         steps = max_steps or self.max_steps
         per_step = 6 + (1 if self.traj.use_sep else 0)
         gen = {"max_new_tokens": steps * per_step + 3, "do_sample": do_sample, "num_return_sequences": num_samples,

@@ -49,15 +49,17 @@ class CaptionVLM(TrajectoryVLM):
     def target_ids(self, record: dict) -> list[int]:
         return self._text(" " + reference(record)) + [self.tokenizer.eos_token_id]
 
-    def captions(self, records: list[dict], *, batch_size: int = 16, max_new_tokens: int | None = None) -> list[str]:
-        """Greedy descriptions, one per record (trajectory tokens suppressed)."""
+    def captions(self, records: list[dict], *, batch_size: int = 16, max_new_tokens: int | None = None,
+                 progress: bool = False) -> list[str]:
+        """Greedy descriptions, one per record (trajectory tokens suppressed); ``progress``: a tqdm bar."""
         import torch
+        from tqdm.auto import tqdm
 
         ids = self.vocab["bins"].tolist() + [self.vocab[k] for k in ("begin", "end", "sep") if self.vocab.get(k) is not None]
         self.model.eval()
         out: list[str] = []
-        for i in range(0, len(records), batch_size):
-            batch = self.collate(records[i : i + batch_size], with_target=False, pad_left=True)
+        for i in tqdm(range(0, len(records), batch_size), desc="captioning", unit="batch", disable=not progress):
+            batch = self.on_device(self.collate(records[i : i + batch_size], with_target=False, pad_left=True))
             with torch.no_grad():
                 gen = self.model.generate(**batch, max_new_tokens=max_new_tokens or self.max_new_tokens,
                                           do_sample=False, suppress_tokens=ids,
@@ -69,7 +71,7 @@ class CaptionVLM(TrajectoryVLM):
 
 
 def evaluate_captioners(model_dirs: list[str], records: list[dict], *, with_trajectory: bool | None = None,
-                        impl: str = "auto", glove=None, batch_size: int = 16) -> dict:
+                        impl: str = "auto", glove=None, batch_size: int = 16, progress: bool = False) -> dict:
     """Tab. 7 over ``records``: each model's descriptions scored against the references.
 
     ``with_trajectory=None`` evaluates each model as it was trained; True/False overrides the prompt
@@ -89,7 +91,7 @@ def evaluate_captioners(model_dirs: list[str], records: list[dict], *, with_traj
         vlm = load_trained(d, **over)
         if not isinstance(vlm, CaptionVLM):
             raise ValueError(f"{d}: a trajectory-generation model; train one with task: caption")
-        hyps = vlm.captions(records, batch_size=batch_size)
+        hyps = vlm.captions(records, batch_size=batch_size, progress=progress)
         scores = caption_scores(hyps, refs, impl=impl, glove=glove)
         name = Path(d).name
         rows.append({"model": name, "trajectory": vlm.with_trajectory, **scores.as_dict()})

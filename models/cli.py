@@ -154,7 +154,7 @@ def run_eval_caption(args: argparse.Namespace) -> int:
 
     records = trajectory_records(args.data, args.split)
     res = evaluate_captioners(args.model, records, with_trajectory=args.with_trajectory, impl=args.impl,
-                              glove=GloVe(args.glove), batch_size=args.batch_size)
+                              glove=GloVe(args.glove), batch_size=args.batch_size, progress=True)
     keys = CaptionScores.__dataclass_fields__
     rows = [(r["model"], r["trajectory"], CaptionScores(**{k: r[k] for k in keys})) for r in res["rows"]]
     print(f"Tab. 7 ({args.split}, {res['n']} samples; scores x100)")
