@@ -33,16 +33,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=1200)
     ap.add_argument("--test", type=int, default=150)
-    ap.add_argument("--epochs", type=float, default=12)
+    ap.add_argument("--epochs", type=float, default=20)
     ap.add_argument("--hidden", type=int, default=64)
+    ap.add_argument("--render", type=int, default=128, help="synthetic first-frame size (px)")
+    ap.add_argument("--image-size", type=int, default=64, help="the captioner's input image size (px)")
     ap.add_argument("--impl", default="auto", choices=("auto", "coco", "nltk"))
     ap.add_argument("--inputs", default="image,points", help="comma-separated: image, points")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    train_recs = synthetic_records(args.train, seed=10)
-    test_recs = synthetic_records(args.test, seed=20, split="test")
+    train_recs = synthetic_records(args.train, seed=10, size=args.render)
+    test_recs = synthetic_records(args.test, seed=20, split="test", size=args.render)
     val_recs = train_recs[-48:]
     print(f"{len(train_recs)} train / {len(test_recs)} test samples in {time.perf_counter() - t0:.0f} s; "
           f"test motions: {dict(collections.Counter(r['motion'] for r in test_recs))}")
@@ -53,7 +55,8 @@ def main() -> None:
     sources = {}
     for visual in args.inputs.split(","):
         if visual == "image":
-            model, improc = tiny_vlm("blip2", tok, hidden=args.hidden, layers=2)
+            model, improc = tiny_vlm("blip2", tok, hidden=args.hidden, layers=2, image_size=args.image_size,
+                                     vision_hidden=args.hidden)
             name = "blip2-tiny"
         else:
             model, improc, name = tiny_point_lm(tok, hidden=args.hidden, layers=2), None, "pointlm-tiny"
@@ -69,7 +72,8 @@ def main() -> None:
         name = base + ("-traj" if with_traj else "")
         recipe = Recipe(model=str(src), data="synthetic", task="caption", with_trajectory=with_traj,
                         output_dir=str(work / name), epochs=args.epochs, batch_size=16, warmup_epochs=1,
-                        lr_llm=1e-3, lr_other=1e-3, max_new_tokens=24)
+                        lr_llm=1e-3, lr_other=1e-3, max_new_tokens=24,
+                        freeze_vision=False)  # random init: there is no pretrained vision tower to keep
         t = time.perf_counter()
         runs[name] = train(recipe, train_records=train_recs, val_records=val_recs)
         dt = time.perf_counter() - t

@@ -128,10 +128,7 @@ def wordnet():
             nltk.data.path.insert(0, str(home))
         with warnings.catch_warnings():  # "multilingual functions are not available": English only, by design
             warnings.simplefilter("ignore", UserWarning)
-            _WN = WordNetCorpusReader(str(root), None)
-        import nltk.corpus
-
-        nltk.corpus.wordnet = _WN  # nltk's METEOR defaults to this module attribute
+            _WN = WordNetCorpusReader(str(root), None)  # passed explicitly to nltk's METEOR
     return _WN
 
 

@@ -23,9 +23,11 @@ def tiny_text_tokenizer(corpus: list[str] | None = None, vocab_size: int = 320):
                                    pad_token="<pad>")
 
 
-def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int = 0):
+def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int = 0, image_size: int = 32,
+             vision_hidden: int = 32):
     """A tiny randomly initialised BLIP-2 / LLaVA / Qwen2-VL model and its image processor (CPU; at the
-    default ``hidden=32``, < 0.2 M parameters). ``hidden`` and ``layers`` size the language model."""
+    defaults, < 0.2 M parameters). ``hidden`` and ``layers`` size the language model; ``image_size`` and
+    ``vision_hidden`` the BLIP-2 / LLaVA vision tower (patch 8)."""
     import torch
 
     torch.manual_seed(seed)
@@ -38,15 +40,16 @@ def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int =
     if family == "blip2":
         from transformers import Blip2Config, Blip2ForConditionalGeneration, BlipImageProcessorPil
 
-        cfg = Blip2Config(vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                                             num_attention_heads=2, image_size=32, patch_size=8),
-                          qformer_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                                              num_attention_heads=2, encoder_hidden_size=32, vocab_size=V),
+        vh = vision_hidden
+        cfg = Blip2Config(vision_config=dict(hidden_size=vh, intermediate_size=2 * vh, num_hidden_layers=2,
+                                             num_attention_heads=2, image_size=image_size, patch_size=8),
+                          qformer_config=dict(hidden_size=vh, intermediate_size=2 * vh, num_hidden_layers=2,
+                                              num_attention_heads=2, encoder_hidden_size=vh, vocab_size=V),
                           text_config=dict(model_type="opt", ffn_dim=2 * hidden, word_embed_proj_dim=hidden, **text),
                           num_query_tokens=4, image_token_index=ids["<image>"])
         m = Blip2ForConditionalGeneration(cfg)
         torch.nn.init.normal_(m.query_tokens, std=0.02)  # random init leaves them at zero (huge gradients)
-        return m, BlipImageProcessorPil(size={"height": 32, "width": 32})
+        return m, BlipImageProcessorPil(size={"height": image_size, "width": image_size})
     if family == "llava":
         from transformers import (
             CLIPImageProcessorPil,
@@ -56,12 +59,13 @@ def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int =
             LlavaForConditionalGeneration,
         )
 
-        vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                              image_size=32, patch_size=8)
+        vc = CLIPVisionConfig(hidden_size=vision_hidden, intermediate_size=2 * vision_hidden, num_hidden_layers=2,
+                              num_attention_heads=2, image_size=image_size, patch_size=8)
         tc = LlamaConfig(intermediate_size=2 * hidden, num_key_value_heads=1, **text)
         m = LlavaForConditionalGeneration(LlavaConfig(vision_config=vc, text_config=tc, image_token_id=ids["<image>"],
                                                       vision_feature_layer=-1, vision_feature_select_strategy="default"))
-        return m, CLIPImageProcessorPil(size={"shortest_edge": 32}, crop_size={"height": 32, "width": 32})
+        return m, CLIPImageProcessorPil(size={"shortest_edge": image_size},
+                                        crop_size={"height": image_size, "width": image_size})
     from transformers import Qwen2VLConfig, Qwen2VLForConditionalGeneration, Qwen2VLImageProcessor
 
     cfg = Qwen2VLConfig(vision_config=dict(depth=2, embed_dim=32, hidden_size=32, num_heads=2, patch_size=14,

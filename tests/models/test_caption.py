@@ -97,6 +97,23 @@ def test_the_trajectory_decides_what_the_image_cannot():
     assert loss > 0.9 * len(recs) * np.log(4) / n_target
 
 
+@pytest.mark.parametrize("family", ["blip2", "llava"])
+def test_the_image_decides_when_it_carries_the_answer(family):
+    """Without trajectories, the image path alone learns four colour-coded descriptions."""
+    recs = records(8)
+    colours = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 0)]
+    rng = np.random.default_rng(1)
+    for i, r in enumerate(recs):
+        img = np.zeros((40, 40, 3), int) + colours[i % 4] + rng.integers(-20, 20, (40, 40, 3))
+        r["image"] = np.clip(img, 0, 255).astype(np.uint8)
+        r["positions"], r["rotvecs"] = np.zeros((3, 3)), np.zeros((3, 3))  # the trajectory says nothing
+    tok = tokenizer()
+    model, improc = tiny_vlm(family, tok)
+    vlm = CaptionVLM(model, tok, improc, fitted(records(8)), with_trajectory=False)
+    _overfit(vlm, recs)
+    assert vlm.captions(recs) == [reference(r) for r in recs]
+
+
 def test_caption_recipe_trains_reloads_and_overrides_the_prompt(tmp_path):
     pytest.importorskip("nltk")
     from egotraj_models.caption import evaluate_captioners
