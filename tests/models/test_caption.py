@@ -205,3 +205,27 @@ def test_point_cloud_model_generates_trajectories_too():
     assert len(gens) == 2 and all(len(g) == 1 for g in gens)
     with pytest.raises(ValueError, match="'points' must be"):
         vlm.collate([dict(recs[0], points=np.zeros((0, 6)))])
+
+
+def test_point_recipe_builds_a_point_lm_over_a_plain_causal_lm(tmp_path):
+    """`visual: points` on a causal-LM checkpoint (no point_lm.json): PointCloudLM.from_lm adds <point_patch>."""
+    from egotraj_models.pointcloud import POINT_TOKEN, PointCloudLM
+    from egotraj_models.train import Recipe, train
+    from egotraj_models.vlm_train import load_trained
+    from transformers import OPTConfig, OPTForCausalLM
+
+    tok = tokenizer()
+    lm = OPTForCausalLM(OPTConfig(vocab_size=len(tok), hidden_size=32, num_hidden_layers=1, num_attention_heads=2,
+                                  ffn_dim=64, word_embed_proj_dim=32, max_position_embeddings=256,
+                                  pad_token_id=tok.pad_token_id, bos_token_id=tok.bos_token_id,
+                                  eos_token_id=tok.eos_token_id))
+    src = tmp_path / "tiny-opt"
+    lm.save_pretrained(src)
+    tok.save_pretrained(src)
+    recs = _with_points(records(4))
+    recipe = Recipe(model=str(src), data="unused", visual="points", output_dir=str(tmp_path / "run"), epochs=1,
+                    batch_size=2, warmup_epochs=0, n_bins=32, lr_llm=1e-3, lr_other=1e-3)
+    out = train(recipe, train_records=recs, val_records=recs[:2])  # the trajectory task, on a point cloud
+    vlm = load_trained(out)
+    assert isinstance(vlm.model, PointCloudLM) and POINT_TOKEN in vlm.tokenizer.get_vocab()
+    assert len(vlm.generate(recs[:1], max_steps=2)[0]) == 1
