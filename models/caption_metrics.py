@@ -231,11 +231,17 @@ def java_available() -> bool:
 
 
 def coco_available() -> bool:
+    """pycocoevalcap importable, Java on PATH, and its tokenizer folder writable (its PTB tokenizer writes
+    a temporary file beside its jar, which fails in a read-only install)."""
+    import importlib.util
+
     try:
-        import pycocoevalcap  # noqa: F401
+        spec = importlib.util.find_spec("pycocoevalcap.tokenizer.ptbtokenizer")
     except ImportError:
         return False
-    return java_available()
+    if spec is None or not spec.origin:
+        return False
+    return java_available() and os.access(os.path.dirname(spec.origin), os.W_OK)
 
 
 def simple_tokenize(text: str) -> list[str]:
@@ -314,7 +320,8 @@ def caption_scores(hyps: list[str], refs, *, impl: str = "auto", glove: GloVe | 
         impl = "coco" if coco_available() else "nltk"
     if impl == "coco":
         if not coco_available():
-            raise MetricUnavailable("COCO metrics need pycocoevalcap and Java on PATH (use impl='nltk')")
+            raise MetricUnavailable("COCO metrics need pycocoevalcap (in a writable install: its PTB tokenizer "
+                                    "writes beside its jar) and Java on PATH; use impl='nltk'")
         s = coco_scores(hyps, refs)
     elif impl == "nltk":
         s = {"bleu4": bleu4_nltk(hyps, refs), "meteor": meteor_nltk(hyps, refs)}
