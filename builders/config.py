@@ -1,7 +1,7 @@
 """Pipeline configuration: which backend each stage uses, with what parameters, as frozen dataclasses.
 
-Presets: ``egotraj`` (default; keyframe registration, refined rotations), ``paper`` (the registration
-parameters the paper states) and ``release`` (what the official code ran). A YAML file
+Presets: ``egotraj`` (default; keyframe registration, support-plane depth calibration, refined rotations),
+``paper`` (the registration parameters the paper states) and ``release`` (what the official code ran). A YAML file
 (``--backends FILE``) overrides stages: ``{stage: {backend: NAME, params: {...}}}``; unknown stages
 or parameters are rejected at load time.
 """
@@ -34,6 +34,9 @@ class PipelineConfig:
     rigidity: StageConfig = StageConfig("lexicon")
     motion_init: str = "kabsch"  # per-step fit: "kabsch" (3D tracks), "pnp" or "joint" (2D tracks + weak depth)
     depth_rel_sigma: float = 0.02  # "joint": relative depth error assumed
+    depth_calibration: str = "plane"  # "plane": the depth's local scale near the object fitted to the support
+    # plane in every frame (stages/support_plane.py; a no-op where no plane holds the object); "none"
+    calibration_params: dict = field(default_factory=dict)  # calibrate_to_plane keyword arguments
     refine_max_rmse: float = 1.0  # keep a refinement only if its inlier RMSE (m) is below this
     depth_window: int = 1  # >1: tracked points and refinement targets read a k x k NaN-aware median of depth
     refine: bool = True  # refine each step against the first frame's object cloud (colored ICP)
@@ -51,6 +54,8 @@ class PipelineConfig:
         return {s: getattr(self, s) for s in REGISTRIES if hasattr(self, s)}
 
     def validate(self) -> PipelineConfig:
+        if self.depth_calibration not in ("none", "plane"):
+            raise ValueError(f"depth_calibration must be 'none' or 'plane', got {self.depth_calibration!r}")
         for stage, sc in self.stages().items():
             REGISTRIES[stage].check_params(sc.backend, sc.params)
         return self

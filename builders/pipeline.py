@@ -45,6 +45,7 @@ class Extraction:
     seg_score: float = float("nan")
     dropped: curate.Drop | None = None
     timings: dict = field(default_factory=dict)  # seconds per stage
+    calibration: object = None  # stages.support_plane.PlaneCalibration when depth_calibration is "plane"
 
     def to_json(self, frames: np.ndarray | None = None) -> dict:
         out = {k: None if getattr(self, k) is None else np.asarray(getattr(self, k)).tolist()
@@ -282,6 +283,11 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         cam = CAMERA.create(cfg.camera.backend, cfg.camera.params)
         work = Clip(clip.rgb, clip.K, depth, clip.mask, clip.meta, clip.camera_poses, clip.frames, clip.root)
         poses, reg_fit, reg_rmse = cam.estimate(work, dynamic, progress)
+    if cfg.depth_calibration == "plane":
+        from egotraj_builders.stages.support_plane import calibrate_to_plane
+
+        with timer("calibrate"):
+            depth, res.calibration = calibrate_to_plane(depth, clip.K, poses, dynamic, **cfg.calibration_params)
     with timer("rotation"):
         pts0, rgb0 = _object_cloud(clip, depth[0], seg.mask)
         xyz, ok = _lift(tracks, depth, clip.K, poses, cfg.depth_window)
@@ -300,6 +306,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         res.points = _sample_cloud(pts0, rgb0, cfg.n_cloud_points)
     kept = ok.sum(1) / max(1, n0)
     res.quality = {"reg_fitness": reg_fit, "reg_rmse": reg_rmse, "track_kept": kept, **qual}
+    if res.calibration is not None:  # per step: 1 where the support-plane calibration rescaled the depth
+        res.quality["depth_calibrated"] = res.calibration.applied.astype(np.float32)
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask, track_kept=kept,
                                n_points=n0, reg_fitness=reg_fit, cfg=cfg)
     return res

@@ -90,6 +90,7 @@ def test_extract_given_cameras_and_end_to_end_within_targets(clip_dir):
     assert res.init_bbox.shape == (8, 3) and res.points.shape == (8192, 6)
     np.testing.assert_allclose(res.rotvecs[0], 0, atol=1e-9)
     assert np.all(res.quality["track_kept"] <= 1) and res.quality["track_kept"][0] == 1
+    assert res.calibration.plane is not None and res.quality["depth_calibrated"].shape == (len(res.positions),)
 
 
 def test_cli_extract_writes_the_contract(clip_dir, tmp_path):

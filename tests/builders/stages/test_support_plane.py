@@ -1,0 +1,104 @@
+"""Support-plane depth calibration: a known affine scale error on a table is undone near the object,
+frames whose object does not stand on the plane are left alone, and a scene without a plane is unchanged."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d", reason="install egotraj[build]")
+pytest.importorskip("cv2", reason="install egotraj[build]")
+
+from egotraj_builders.stages.support_plane import calibrate_to_plane, fit_affine_ratio
+
+from egotraj_data.geometry import intrinsics_matrix, se3
+
+H = W = 160
+K = intrinsics_matrix(112.0, 112.0, 79.5, 79.5)
+
+
+def table_depth(pose: np.ndarray, normal=(0.0, -0.8, -0.6), d: float = -0.45) -> np.ndarray:
+    """Exact depth (H, W) of the plane n·X = d (first-frame coordinates) seen from camera ``pose`` (T_first_from_t)."""
+    n0 = np.asarray(normal) / np.linalg.norm(normal)
+    R, c = pose[:3, :3], pose[:3, 3]
+    n_t, d_t = R.T @ n0, d - n0 @ c
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    z = d_t / (rays @ n_t)
+    return np.where(z > 0, z, 0.0)
+
+
+def object_mask(cu: int, cv: int, r: int = 12) -> np.ndarray:
+    v, u = np.mgrid[0:H, 0:W]
+    return (u - cu) ** 2 + (v - cv) ** 2 <= r**2
+
+
+def field(a: float, b: float, c: float) -> np.ndarray:
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    return a + b * (u / W - 0.5) + c * (v / H - 0.5)
+
+
+def test_affine_ratio_fit_is_robust_to_outliers(rng):
+    uv = rng.uniform(0, W, (2000, 2))
+    truth = np.array([1.02, -0.03, 0.015])
+    ratio = truth[0] + truth[1] * (uv[:, 0] / W - 0.5) + truth[2] * (uv[:, 1] / H - 0.5) + rng.normal(0, 1e-3, 2000)
+    ratio[:300] += rng.uniform(0.05, 0.3, 300)  # 15 % of the pixels are something else
+    np.testing.assert_allclose(fit_affine_ratio(uv, ratio, (H, W)), truth, atol=2e-3)
+
+
+def test_a_tilted_scale_error_on_the_table_is_undone_near_the_object(rng):
+    poses = np.stack([se3(np.eye(3), np.zeros(3)), se3(np.eye(3), np.array([0.02, 0.0, 0.01]))])
+    exact = np.stack([table_depth(p) for p in poses])
+    moving = np.stack([object_mask(70, 95), object_mask(90, 90)])
+    # frame 0: a smooth, mostly global scale error (the plane fit over the whole table absorbs it);
+    # frame 1: 2 % off and tilted by 4 %/image, which the object would inherit
+    errors = np.stack([field(1.0, 0.0, 0.0), field(1.02, 0.04, -0.03)])
+    noisy = (exact / errors * (1 + rng.normal(0, 0.002, exact.shape))).astype(np.float32)
+    out, cal = calibrate_to_plane(noisy, K, poses, moving)
+    assert cal.plane is not None and cal.applied.all()
+    near = ~moving[1] & object_mask(90, 90, 30)
+    before = np.abs(noisy[1][near] / exact[1][near] - 1).mean()
+    after = np.abs(out[1][near] / exact[1][near] - 1).mean()
+    assert before > 0.005 and after < 0.2 * before
+    assert np.abs(cal.coeffs[1] - [1.02, 0.04, -0.03]).max() < 0.01, cal.coeffs[1]
+
+
+def test_frames_whose_object_is_not_on_the_plane_are_left_alone(rng):
+    poses = np.stack([se3(np.eye(3), np.zeros(3))] * 2)
+    exact = np.stack([table_depth(p) for p in poses])
+    moving = np.stack([object_mask(70, 95), object_mask(80, 80)])
+    noisy = exact.astype(np.float32).copy()
+    # frame 1: the object sits on a pot (non-planar surroundings 8 cm above the table)
+    pot = object_mask(80, 80, 40) & ~moving[1]
+    noisy[1][pot] *= 0.85
+    out, cal = calibrate_to_plane(noisy, K, poses, moving)
+    assert cal.applied[0] and not cal.applied[1]
+    np.testing.assert_array_equal(out[1], noisy[1])
+
+
+def test_no_plane_leaves_the_depth_unchanged(rng):
+    poses = np.stack([se3(np.eye(3), np.zeros(3))] * 2)
+    clutter = rng.uniform(0.4, 2.0, (2, H, W)).astype(np.float32)  # no surface at all
+    moving = np.stack([object_mask(70, 95)] * 2)
+    out, cal = calibrate_to_plane(clutter, K, poses, moving)
+    assert cal.plane is None and not cal.applied.any()
+    np.testing.assert_array_equal(out, clutter)
+
+
+def test_the_first_frames_scale_is_kept_and_the_others_brought_to_it(rng):
+    poses = np.stack([se3(np.eye(3), np.zeros(3)), se3(np.eye(3), np.array([0.01, 0.0, 0.0]))])
+    exact = np.stack([table_depth(p) for p in poses])
+    moving = np.stack([object_mask(70, 95), object_mask(80, 95)])
+    # the object's neighbourhood is 3 % too far in frame 0 only (a local error the whole-table plane fit
+    # averages away), frame 1 is exact
+    local = np.where(object_mask(70, 95, 45), 1.03, 1.0)
+    noisy = np.stack([exact[0] * local, exact[1]]).astype(np.float32)
+    out, cal = calibrate_to_plane(noisy, K, poses, moving)
+    assert cal.applied.all()
+    ring = object_mask(70, 95, 30) & ~moving[0]
+    np.testing.assert_allclose(out[0][ring] / exact[0][ring], 1.03, atol=3e-3)  # frame 0 keeps its scale
+    ring1 = object_mask(80, 95, 30) & ~moving[1]
+    np.testing.assert_allclose(np.median(out[1][ring1] / exact[1][ring1]), 1.03, atol=5e-3)  # frame 1 follows
+    out2, _ = calibrate_to_plane(noisy, K, poses, moving, keep_first_scale=False)
+    # without it frame 0 is pulled most of the way to the plane (the bump biases the whole-table fit a little)
+    assert abs(np.median(out2[0][ring] / exact[0][ring]) - 1) < 0.012
