@@ -25,7 +25,7 @@ from pathlib import Path
 
 def main() -> None:
     from egotraj_models.caption import evaluate_captioners, reference
-    from egotraj_models.caption_metrics import CaptionScores, GloVe, caption_scores, format_table7, verb_of
+    from egotraj_models.caption_metrics import GloVe, caption_scores, format_table7, table7_row, verb_of
     from egotraj_models.synthetic_records import synthetic_records
     from egotraj_models.tiny import tiny_point_lm, tiny_text_tokenizer, tiny_vlm
     from egotraj_models.train import Recipe, train
@@ -86,9 +86,7 @@ def main() -> None:
     refs = [reference(r) for r in test_recs]
     prior = collections.Counter(reference(r) for r in train_recs).most_common(1)[0][0]
     prior_scores = caption_scores([prior] * len(refs), refs, impl=args.impl, glove=glove)
-    keys = CaptionScores.__dataclass_fields__
-    rows = [("most frequent description", False, prior_scores)]
-    rows += [(r["model"], r["trajectory"], CaptionScores(**{k: r[k] for k in keys})) for r in res["rows"]]
+    rows = [table7_row("most frequent description", False, prior_scores), *res["rows"]]
     print(f"\nTab. 7 (synthetic test, {len(refs)} samples; x100)")
     print(format_table7(rows))
     ref_verbs = [verb_of(x) for x in refs]
@@ -104,8 +102,7 @@ def main() -> None:
               f"({'met' if w > wo else 'MISSED'}: target with > without)")
     print(f"total {time.perf_counter() - t0:.0f} s")
     if args.json:
-        args.json.write_text(json.dumps({"rows": [{"model": n, "trajectory": t, **s.as_dict()} for n, t, s in rows]},
-                                        indent=1))
+        args.json.write_text(json.dumps({"rows": rows}, indent=1))
 
 
 if __name__ == "__main__":

@@ -80,7 +80,7 @@ def evaluate_captioners(model_dirs: list[str], records: list[dict], *, with_traj
     """
     from pathlib import Path
 
-    from egotraj_models.caption_metrics import GloVe, caption_scores
+    from egotraj_models.caption_metrics import GloVe, caption_scores, table7_row
     from egotraj_models.vlm_train import load_trained
 
     glove = glove if glove is not None else GloVe()
@@ -94,7 +94,7 @@ def evaluate_captioners(model_dirs: list[str], records: list[dict], *, with_traj
         hyps = vlm.captions(records, batch_size=batch_size, progress=progress)
         scores = caption_scores(hyps, refs, impl=impl, glove=glove)
         name = Path(d).name
-        rows.append({"model": name, "trajectory": vlm.with_trajectory, **scores.as_dict()})
+        rows.append(table7_row(name, vlm.with_trajectory, scores))
         preds[name] = [{"key": r.get("key"), "reference": ref, "generated": h, "with_trajectory": vlm.with_trajectory}
                        for r, ref, h in zip(records, refs, hyps, strict=True)]
     return {"rows": rows, "predictions": preds, "n": len(records)}

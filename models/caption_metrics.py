@@ -335,13 +335,18 @@ def caption_scores(hyps: list[str], refs, *, impl: str = "auto", glove: GloVe | 
                                          "sim_v": f"{glove.name}, WordNet verb lemmas"})
 
 
-def format_table7(rows: list[tuple[str, bool, CaptionScores]]) -> str:
-    """Tab. 7's layout: model × trajectory (✓ when used) → Sim_v, METEOR, BLEU-4 (×100)."""
+def table7_row(model: str, with_trajectory: bool, scores: CaptionScores) -> dict:
+    """One Tab. 7 row as the JSON holds it: ``model``, ``trajectory`` and the scores (fractions)."""
+    return {"model": model, "trajectory": with_trajectory, **scores.as_dict()}
+
+
+def format_table7(rows: list[dict]) -> str:
+    """Tab. 7's layout from :func:`table7_row` rows: model × trajectory → Sim_v, METEOR, BLEU-4 (×100)."""
     lines = [f"{'model':<28}{'Trajectory':>11}{'Sim_v':>9}{'METEOR':>9}{'BLEU-4':>9}{'n':>6}"]
-    for name, with_traj, s in rows:
-        lines.append(f"{name:<28}{'yes' if with_traj else '':>11}{100 * s.sim_v:9.2f}{100 * s.meteor:9.2f}"
-                     f"{100 * s.bleu4:9.2f}{s.n:>6}")
+    for r in rows:
+        lines.append(f"{r['model']:<28}{'yes' if r['trajectory'] else '':>11}{100 * r['sim_v']:9.2f}"
+                     f"{100 * r['meteor']:9.2f}{100 * r['bleu4']:9.2f}{r['n']:>6}")
     if rows:
-        impl = rows[0][2].implementation
+        impl = rows[0]["implementation"]
         lines.append(f"BLEU-4/METEOR: {impl['meteor']}; Sim_v: {impl['sim_v']}")
     return "\n".join(lines)

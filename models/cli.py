@@ -149,16 +149,14 @@ def args_eval_caption(p: argparse.ArgumentParser) -> None:
 
 def run_eval_caption(args: argparse.Namespace) -> int:
     from egotraj_models.caption import evaluate_captioners
-    from egotraj_models.caption_metrics import CaptionScores, GloVe, format_table7
+    from egotraj_models.caption_metrics import GloVe, format_table7
     from egotraj_models.train import trajectory_records
 
     records = trajectory_records(args.data, args.split)
     res = evaluate_captioners(args.model, records, with_trajectory=args.with_trajectory, impl=args.impl,
                               glove=GloVe(args.glove), batch_size=args.batch_size, progress=True)
-    keys = CaptionScores.__dataclass_fields__
-    rows = [(r["model"], r["trajectory"], CaptionScores(**{k: r[k] for k in keys})) for r in res["rows"]]
     print(f"Tab. 7 ({args.split}, {res['n']} samples; scores x100)")
-    print(format_table7(rows))
+    print(format_table7(res["rows"]))
     if args.json:
         args.json.write_text(json.dumps({"split": args.split, "n": res["n"], "scale": "fraction",
                                          "rows": res["rows"]}, indent=1))

@@ -12,6 +12,7 @@ def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "tr
     """``n`` records with ``positions``, ``rotvecs`` (first-frame camera, relative to t=0), the first frame,
     the object's first-frame cloud ``points`` ((n_points, 6): xyz metres + rgb), intrinsics and the
     description; 20 fps over each action's span."""
+    from egotraj_builders.pipeline import _sample_cloud
     from egotraj_builders.stages.poses import trajectory_from_poses
     from egotraj_builders.synthetic.world import TakeConfig, sample_take
 
@@ -36,15 +37,13 @@ def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "tr
         frame = take.render_frame(int(fr[0]))
         sel = (frame.instance == body.instance_id) & (frame.depth > 0)
         pts, _ = backproject_depth(np.where(sel, frame.depth, 0.0), K)
-        cloud = np.concatenate([pts[sel], frame.rgb[sel] / 255.0], 1)
-        idx = np.linspace(0, len(cloud) - 1, n_points).round().astype(int) if len(cloud) else None
-        if idx is None:
+        if not sel.any():
             continue
         out.append({"key": f"synth_{seed}_{i:05d}", "split": split, "action_description": a.text,
                     "action_normalized": normalize_description(a.text), "verb": extract_verb(a.text),
                     "object_name": a.object_name, "positions": gt["positions"].astype(np.float32),
                     "rotvecs": gt["rotvecs"].astype(np.float32), "image": frame.rgb,
-                    "points": cloud[idx].astype(np.float32),
+                    "points": _sample_cloud(pts[sel], frame.rgb[sel] / 255.0, n_points),
                     "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "width": size, "height": size,
                     "motion": a.verb})
     return out

@@ -17,11 +17,13 @@ def load_vlm(path: str, *, points: bool = False):
     a directory holding ``point_lm.json`` is always loaded as one."""
     from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
 
-    if (Path(path) / "point_lm.json").exists() or points:
+    if (Path(path) / "point_lm.json").exists():
         from egotraj_models.pointcloud import PointCloudLM
 
-        if (Path(path) / "point_lm.json").exists():
-            return PointCloudLM.from_pretrained(path), AutoTokenizer.from_pretrained(path), None
+        return PointCloudLM.from_pretrained(path), AutoTokenizer.from_pretrained(path), None
+    if points:
+        from egotraj_models.pointcloud import PointCloudLM
+
         return (*PointCloudLM.from_lm(path), None)
     return (AutoModelForImageTextToText.from_pretrained(path), AutoTokenizer.from_pretrained(path),
             AutoImageProcessor.from_pretrained(path))

@@ -38,11 +38,17 @@ class PlaneCalibration:
     applied: np.ndarray
 
 
+def _affine_basis(u, v, size: tuple[int, int]) -> np.ndarray:
+    """``[1, u', v']`` (..., 3) with u' = u / W - 0.5, v' = v / H - 0.5: the field is ``basis @ [a, b, c]``."""
+    H, W = size
+    u, v = np.asarray(u, float), np.asarray(v, float)
+    return np.stack([np.ones_like(u), u / W - 0.5, v / H - 0.5], -1)
+
+
 def fit_affine_ratio(uv: np.ndarray, ratio: np.ndarray, size: tuple[int, int], iters: int = 8,
                      huber: float = 1.5) -> np.ndarray:
     """Robust fit of ``ratio ≈ a + b u' + c v'`` (Huber IRLS, scale from the MAD); returns ``[a, b, c]``."""
-    H, W = size
-    A = np.stack([np.ones(len(uv)), uv[:, 0] / W - 0.5, uv[:, 1] / H - 0.5], 1)
+    A = _affine_basis(uv[:, 0], uv[:, 1], size)
     w = np.ones(len(uv))
     coef = np.array([np.median(ratio), 0.0, 0.0])
     for _ in range(iters):
@@ -120,6 +126,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     n0, d0 = plane
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
     rays = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu)], -1)
+    basis = _affine_basis(uu, vv, (H, W))  # (H, W, 3)
     for t in range(T):
         R, c = poses[t][:3, :3], poses[t][:3, 3]  # X_first = R X_t + c
         n_t, d_t = R.T @ n0, d0 - n0 @ c  # the plane in camera t
@@ -132,15 +139,13 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
             continue
         uv = np.stack([uu[ring], vv[ring]], 1)
         coef = fit_affine_ratio(uv, ratio[ring], (H, W))
-        field = coef[0] + coef[1] * (uu / W - 0.5) + coef[2] * (vv / H - 0.5)
         n_px[t] = int(ring.sum())
-        if not np.isfinite(coef).all() or np.abs(field[moving[t]] - 1).max(initial=0.0) > max_correction:
+        if not np.isfinite(coef).all() or np.abs(basis[moving[t]] @ coef - 1).max(initial=0.0) > max_correction:
             continue
         coeffs[t], applied[t] = coef, True
     if keep_first_scale and applied[0]:  # the plane fixes tilt and drift, not the absolute scale: keep frame 0's
         v0, u0 = np.nonzero(moving[0])
-        coeffs[applied] /= coeffs[0] @ [1.0, u0.mean() / W - 0.5, v0.mean() / H - 0.5]
+        coeffs[applied] /= _affine_basis(u0.mean(), v0.mean(), (H, W)) @ coeffs[0]
     for t in np.flatnonzero(applied):
-        a, b, c = coeffs[t]
-        out[t] = (depth[t] * (a + b * (uu / W - 0.5) + c * (vv / H - 0.5))).astype(np.float32)
+        out[t] = (depth[t] * (basis @ coeffs[t])).astype(np.float32)
     return out, PlaneCalibration(plane, coeffs, n_px, applied)

@@ -119,7 +119,7 @@ def test_caption_scores_names_its_implementation(wordnet, glove):
     assert s.n == 2 and s.sim_v == pytest.approx((1 + glove.cosine("put", "place")) / 2)
     with pytest.raises(ValueError, match="2 generated descriptions for 1 references"):
         cm.caption_scores(["a", "b"], ["a"], impl="nltk", glove=glove)
-    table = cm.format_table7([("blip2", True, s)])
+    table = cm.format_table7([cm.table7_row("blip2", True, s)])
     assert "Sim_v" in table and "nltk" in table and f"{100 * s.sim_v:.2f}" in table
 
 
