@@ -1,12 +1,15 @@
 """Extraction speed: per-stage seconds per frame, and the pipeline's overhead over its raw stage calls.
 
 The overhead is (wall time of ``extract``) / (sum of the stage timings it records); the target is
-<= 1.15x. Run: ``python benchmarks/extraction_speed.py [--size 448] [--clips 3]`` (one core).
+<= 1.15x. Run: ``python benchmarks/extraction_speed.py [--size 448] [--clips 3] [--cameras given]`` (one core;
+``given``: the synthetic truth's camera poses, as from Aria MPS, so the depth calibration also measures the
+support plane's metric distance photometrically).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import tempfile
 import time
@@ -27,6 +30,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=448)
     ap.add_argument("--clips", type=int, default=3)
     ap.add_argument("--preset", default="egotraj")
+    ap.add_argument("--cameras", choices=("registration", "given"), default="registration")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="egotraj-speed-"))
     stages: dict[str, list[float]] = {}
@@ -35,14 +39,18 @@ def main() -> None:
         d = work / f"clip{seed}"
         write_clip(d, 100 + seed, TakeConfig(width=args.size, height=args.size), progress=False)
         clip = read_clip(d)
+        over = None
+        if args.cameras == "given":
+            clip.camera_poses = np.asarray(json.loads((d / "ground_truth.json").read_text())["camera_poses"])
+            over = {"camera": {"backend": "given"}}
         t0 = time.perf_counter()
-        res = extract(clip, load_config(args.preset))
+        res = extract(clip, load_config(args.preset, over))
         walls.append(time.perf_counter() - t0)
         sums.append(sum(res.timings.values()))
         frames += clip.n_frames
         for k, v in res.timings.items():
             stages.setdefault(k, []).append(v)
-    print(f"{args.clips} clips, {frames} frames at {args.size}², preset {args.preset}, one core")
+    print(f"{args.clips} clips, {frames} frames at {args.size}², preset {args.preset}, cameras {args.cameras}, one core")
     for k, v in stages.items():
         print(f"  {k:<10}{sum(v) / frames:8.3f} s/frame")
     print(f"  {'total':<10}{sum(walls) / frames:8.3f} s/frame")

@@ -35,7 +35,8 @@ class PipelineConfig:
     motion_init: str = "kabsch"  # per-step fit: "kabsch" (3D tracks), "pnp" or "joint" (2D tracks + weak depth)
     depth_rel_sigma: float = 0.02  # "joint": relative depth error assumed
     depth_calibration: str = "plane"  # "plane": the depth's local scale near the object fitted to the support
-    # plane in every frame (stages/support_plane.py; a no-op where no plane holds the object); "none"
+    # plane in every frame (stages/support_plane.py; a no-op where no plane holds the object), to metric scale
+    # when the camera poses are given (the plane's distance measured photometrically); "none"
     calibration_params: dict = field(default_factory=dict)  # calibrate_to_plane keyword arguments
     refine_max_rmse: float = 1.0  # keep a refinement only if its inlier RMSE (m) is below this
     depth_window: int = 1  # >1: tracked points and refinement targets read a k x k NaN-aware median of depth

@@ -287,7 +287,11 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         from egotraj_builders.stages.support_plane import calibrate_to_plane
 
         with timer("calibrate"):
-            depth, res.calibration = calibrate_to_plane(depth, clip.K, poses, dynamic, **cfg.calibration_params)
+            # poses from outside (Aria MPS, HOT3D) are metric and independent of the depth: the plane's
+            # true distance is then measurable from the images (photometric_plane)
+            depth, res.calibration = calibrate_to_plane(depth, clip.K, poses, dynamic, images=clip.rgb,
+                                                        metric_poses=cfg.camera.backend == "given",
+                                                        **cfg.calibration_params)
     with timer("rotation"):
         pts0, rgb0 = _object_cloud(clip, depth[0], seg.mask)
         xyz, ok = _lift(tracks, depth, clip.K, poses, cfg.depth_window)
@@ -308,6 +312,9 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
     res.quality = {"reg_fitness": reg_fit, "reg_rmse": reg_rmse, "track_kept": kept, **qual}
     if res.calibration is not None:  # per step: 1 where the support-plane calibration rescaled the depth
         res.quality["depth_calibrated"] = res.calibration.applied.astype(np.float32)
+        res.quality["depth_scale"] = res.calibration.scale  # "first", "plane", "photometric" or "none"
+        if res.calibration.photometric is not None:  # the metric plane fit: pixels, frames, rel_sd, change
+            res.quality["photometric_plane"] = res.calibration.photometric
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask, track_kept=kept,
                                n_points=n0, reg_fitness=reg_fit, cfg=cfg)
     return res

@@ -13,6 +13,13 @@ object rests on (a table, a counter) is a plane that is static in the first fram
    an affine field ``a + b u' + c v'`` over the plane's pixels there (Huber IRLS);
 3. multiply frame t's depth by that field.
 
+The plane fitted to the depth has the depth's own scale error, so by default the fields are normalised
+to frame 0's scale at the object (only tilt and drift are removed). When the camera poses are metric and
+independent of the depth (given: Aria MPS, HOT3D headset poses), the plane's true distance is
+observable: :func:`photometric_plane` aligns the first frame's table pixels with every later frame
+through the plane-induced warp (the poses' translation gives parallax) and solves for the plane's
+``n / d``; the fields then bring every frame to metric depth near the object.
+
 Pure functions over arrays: depth (T, H, W) in metres (NaN or 0 = no measurement), K (3, 3), poses
 ``T_first_from_t`` (T, 4, 4), ``moving`` (T, H, W) bool: the object (and hand) hull per frame.
 """
@@ -36,6 +43,8 @@ class PlaneCalibration:
     coeffs: np.ndarray
     n_pixels: np.ndarray
     applied: np.ndarray
+    scale: str = "first"  # whose scale the depth has after calibration: "first", "plane" or "photometric"
+    photometric: dict | None = None  # photometric_plane's report (pixels, frames, relative sd, change)
 
 
 def _affine_basis(u, v, size: tuple[int, int]) -> np.ndarray:
@@ -103,26 +112,161 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, rin
     return n, d
 
 
+def _gray_pyramid(images: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blurred grey frames (T, H, W) float32 and their x / y derivatives (intensity per pixel)."""
+    import cv2
+
+    g = np.stack([cv2.GaussianBlur(cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f, (0, 0), sigma)
+                  .astype(np.float32) for f in images])
+    gx = np.stack([cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8 for f in g])
+    gy = np.stack([cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8 for f in g])
+    return g, gx, gy
+
+
+def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plane: tuple[np.ndarray, float],
+                      depth: np.ndarray, moving: np.ndarray, *, frame_step: int = 2, max_pixels: int = 20000,
+                      blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
+                      edge_px: int = 6, min_pixels: int = 2000, max_change: float = 0.1,
+                      max_rel_sd: float = 0.005) -> tuple[tuple[np.ndarray, float] | None, dict]:
+    """The support plane in metric units, from the images and metric camera poses.
+
+    A first-frame pixel ``x`` on the plane ``m·X = 1`` (``m = n / d``) is the point ``X = r / (m·r)``
+    on its ray ``r``; the poses carry it into frame t. Gauss-Newton on ``m`` minimises the robust
+    (Huber) photometric difference between frame 0 and every ``frame_step``-th frame (a gain and bias
+    per frame for exposure), coarse to fine over ``blurs`` (Gaussian sigmas, px). The depth's own plane
+    is the start; its table pixels (within ``band`` of it, ``edge_px`` away from anything else so no
+    occluding contour is mistaken for texture, not ``moving``) are the measurements, the most textured
+    ``max_pixels`` of them; a pixel is skipped in frame t where it falls on ``moving[t]`` or the depth
+    there is more than 5 % in front of the plane (an occluder).
+
+    Only the poses' translation makes the distance observable (``d`` scales the parallax), so the fit
+    is rejected, returning ``(None, report)``, when fewer than ``min_pixels`` pixels are usable, when the
+    plane's distance at the object moves by more than ``max_change``, or when its relative standard
+    error exceeds ``max_rel_sd`` (a camera that only rotates).
+
+    Args:
+        images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey).
+        K: (3, 3) intrinsics. poses: (T, 4, 4) ``T_first_from_t``, metres.
+        plane: ``(n, d)`` with ``n·X = d`` in first-frame coordinates (from :func:`support_plane`).
+        depth: (T, H, W) metres, NaN = none. moving: (T, H, W) bool, the object's hull per frame.
+    Returns:
+        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd`` and ``change``.
+    """
+    import cv2
+
+    n, d = np.asarray(plane[0], float), float(plane[1])
+    if d < 0:
+        n, d = -n, -d
+    T, H, W = depth.shape
+    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan")}
+    pts, valid = backproject_depth(np.nan_to_num(depth[0], nan=0.0), K)
+    with np.errstate(invalid="ignore"):
+        on = valid & ~moving[0] & (np.abs(np.nan_to_num(pts @ n - d, nan=np.inf)) < band * d)
+    on = cv2.erode(on.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * edge_px + 1,) * 2))
+    vv, uu = np.nonzero(on)
+    if len(uu) < min_pixels or T < 2:
+        return None, report
+    rays_all = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))], 1)
+    inv = np.linalg.inv(poses)  # camera t from first
+    frames = list(range(frame_step, T, frame_step)) or [T - 1]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    m = n / d
+    A = np.zeros((3, 3))
+    for sigma in blurs:
+        g, gx, gy = _gray_pyramid(images, sigma)
+        keep = np.argsort(-np.hypot(gx[0, vv, uu], gy[0, vv, uu]), kind="stable")[:max_pixels]
+        r, I0 = rays_all[keep], g[0, vv[keep], uu[keep]]
+        for _ in range(iters):
+            A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
+            X0 = r / (r @ m)[:, None]
+            for t in frames:
+                R, tt = inv[t][:3, :3], inv[t][:3, 3]
+                Xt = X0 @ R.T + tt
+                z = Xt[:, 2]
+                u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
+                ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
+                ui, vi = np.clip(np.rint(u), 0, W - 1).astype(int), np.clip(np.rint(v), 0, H - 1).astype(int)
+                with np.errstate(invalid="ignore"):
+                    ok &= ~moving[t][vi, ui] & ~(depth[t][vi, ui] < 0.95 * z)
+                if ok.sum() < 100:
+                    continue
+                mu, mv = u[ok].astype(np.float32)[:, None], v[ok].astype(np.float32)[:, None]
+                It, Gx, Gy = (cv2.remap(img, mu, mv, cv2.INTER_LINEAR)[:, 0] for img in (g[t], gx[t], gy[t]))
+                gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
+                res = gain * It + bias - I0[ok]
+                scale = 1.5 * (1.4826 * np.median(np.abs(res)) + 1e-6)
+                w = np.minimum(1.0, scale / np.maximum(np.abs(res), 1e-12))  # Huber
+                zt, X, Xo = z[ok], Xt[ok], X0[ok]
+                dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt,
+                                        -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
+                J = -((dIdX @ R) * Xo).sum(1)[:, None] * Xo  # d I / d m, as dX0/dm = -X0 X0^T
+                A += (J * w[:, None]).T @ J
+                b += (J * w[:, None]).T @ res
+                wrss, used = wrss + float((w * res**2).sum()), used + len(res)
+            if used < min_pixels:
+                return None, report
+            delta = -np.linalg.lstsq(A, b, rcond=None)[0]
+            step = np.linalg.norm(delta) / np.linalg.norm(m)
+            m = m + delta * min(1.0, 0.05 / max(step, 1e-12))  # at most 5 % a step: no leap where A is flat
+            if np.abs(delta).max() < 1e-7 * np.linalg.norm(m):
+                break
+    d_new = 1.0 / np.linalg.norm(m)
+    n_new = m * d_new
+    grad = -m / np.linalg.norm(m) ** 3  # d d / d m
+    v0, u0 = np.nonzero(moving[0]) if moving[0].any() else (np.array([H / 2]), np.array([W / 2]))
+    ray = np.array([(u0.mean() - cx) / fx, (v0.mean() - cy) / fy, 1.0])
+    with np.errstate(all="ignore"):
+        ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12  # no parallax: the distance is unobservable
+        var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
+        rel_sd = np.sqrt(var) / d_new if np.isfinite(var) and var >= 0 else np.inf
+        change = (d_new / (ray @ n_new)) / (d / (ray @ n)) - 1
+    report.update(pixels=len(r), frames=len(frames), rel_sd=float(rel_sd), change=float(change))
+    if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
+        return None, report
+    return (n_new, float(d_new)), report
+
+
 def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, moving: np.ndarray, *,
+                       images: np.ndarray | None = None, metric_poses: bool = False, scale: str = "auto",
                        ring_px: int = 20, gap_px: int = 4, band: float = 0.05, min_pixels: int = 300,
                        min_support: float = 0.5, max_correction: float = 0.1,
-                       keep_first_scale: bool = True) -> tuple[np.ndarray, PlaneCalibration]:
+                       photometric: dict | None = None) -> tuple[np.ndarray, PlaneCalibration]:
     """Depth maps with each frame's local scale field near the object fitted to the support plane.
 
-    ``keep_first_scale``: the fields are divided by frame 0's value at the object, so the first frame's
-    scale at the object (which the plane cannot know: it is fitted to the same depth) is kept and every
-    other frame is brought to it; only tilt and drift are removed.
+    ``scale`` says which scale the result has:
+
+    - ``"first"``: the fields are divided by frame 0's value at the object, so the first frame's scale
+      at the object (which a plane fitted to the same depth cannot know) is kept and every other
+      frame is brought to it; only tilt and drift are removed;
+    - ``"plane"``: the plane's own scale (the depth's scale averaged over the table);
+    - ``"photometric"``: the plane's metric distance measured by :func:`photometric_plane` from
+      ``images`` and the poses, which must then be metric and independent of the depth; where that fit
+      is rejected, ``"first"``; frames the calibration skips take the nearest calibrated frame's
+      correction at its object, so the scale does not jump;
+    - ``"auto"``: ``"photometric"`` when ``metric_poses`` and ``images`` are given, else ``"first"``.
+
     A frame keeps its depth (``applied`` False) when fewer than ``min_pixels`` plane pixels, or less than
     ``min_support`` of the ring's pixels, lie on the plane around the object (a lid on a pot, an object
     held in front of a wall), or when the field departs from 1 by more than ``max_correction`` there.
+    ``photometric``: keyword arguments of :func:`photometric_plane`.
     """
+    if scale not in ("auto", "first", "plane", "photometric"):
+        raise ValueError(f"scale must be 'auto', 'first', 'plane' or 'photometric', got {scale!r}")
+    if scale == "auto":
+        scale = "photometric" if metric_poses and images is not None else "first"
+    if scale == "photometric" and images is None:
+        raise ValueError("scale 'photometric' needs the clip's images")
     T, H, W = depth.shape
     coeffs = np.tile(np.array([1.0, 0.0, 0.0]), (T, 1))
     n_px, applied = np.zeros(T, int), np.zeros(T, bool)
     plane = support_plane(depth[0], K, moving[0], ring_px=max(ring_px, 40))
     out = depth.astype(np.float32).copy()
     if plane is None:
-        return out, PlaneCalibration(None, coeffs, n_px, applied)
+        return out, PlaneCalibration(None, coeffs, n_px, applied, "none")
+    report = None
+    if scale == "photometric":
+        metric, report = photometric_plane(images, K, poses, plane, depth, moving, **(photometric or {}))
+        plane, scale = (metric, "photometric") if metric is not None else (plane, "first")
     n0, d0 = plane
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
     rays = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu)], -1)
@@ -143,9 +287,19 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
         if not np.isfinite(coef).all() or np.abs(basis[moving[t]] @ coef - 1).max(initial=0.0) > max_correction:
             continue
         coeffs[t], applied[t] = coef, True
-    if keep_first_scale and applied[0]:  # the plane fixes tilt and drift, not the absolute scale: keep frame 0's
-        v0, u0 = np.nonzero(moving[0])
-        coeffs[applied] /= _affine_basis(u0.mean(), v0.mean(), (H, W)) @ coeffs[0]
+
+    def at_object(t: int) -> float:
+        v0, u0 = np.nonzero(moving[t])
+        return float(_affine_basis(u0.mean(), v0.mean(), (H, W)) @ coeffs[t]) if len(u0) else float(coeffs[t, 0])
+
+    if scale == "first" and applied[0]:  # the plane fixes tilt and drift, not the absolute scale: keep frame 0's
+        coeffs[applied] /= at_object(0)
     for t in np.flatnonzero(applied):
         out[t] = (depth[t] * (basis @ coeffs[t])).astype(np.float32)
-    return out, PlaneCalibration(plane, coeffs, n_px, applied)
+    if scale == "photometric" and applied.any():  # skipped frames: the nearest calibrated frame's scale
+        done = np.flatnonzero(applied)
+        for t in np.flatnonzero(~applied):
+            src = int(done[np.argmin(np.abs(done - t))])
+            coeffs[t] = [at_object(src), 0.0, 0.0]
+            out[t] = (depth[t] * coeffs[t, 0]).astype(np.float32)
+    return out, PlaneCalibration(plane, coeffs, n_px, applied, scale, report)

@@ -83,6 +83,7 @@ def test_extract_given_cameras_and_end_to_end_within_targets(clip_dir):
     assert res.dropped is None
     ade, gd, cam = errors(res, gt)
     assert ade < 0.015 and gd < 2.0 and cam < 0.01
+    assert res.quality["depth_scale"] == "first"  # registered poses share the depth's scale
     clip.camera_poses = np.asarray(gt["camera_poses"])
     res = extract(clip, load_config("egotraj", {"camera": {"backend": "given"}}))
     ade, gd, _ = errors(res, gt)
@@ -91,6 +92,8 @@ def test_extract_given_cameras_and_end_to_end_within_targets(clip_dir):
     np.testing.assert_allclose(res.rotvecs[0], 0, atol=1e-9)
     assert np.all(res.quality["track_kept"] <= 1) and res.quality["track_kept"][0] == 1
     assert res.calibration.plane is not None and res.quality["depth_calibrated"].shape == (len(res.positions),)
+    assert res.quality["depth_scale"] == "photometric"  # given poses are metric: the plane's distance is measured
+    assert abs(res.calibration.photometric["change"]) < 0.003  # exact depth: the measured plane agrees with it
 
 
 def test_cli_extract_writes_the_contract(clip_dir, tmp_path):

@@ -99,6 +99,74 @@ def test_the_first_frames_scale_is_kept_and_the_others_brought_to_it(rng):
     np.testing.assert_allclose(out[0][ring] / exact[0][ring], 1.03, atol=3e-3)  # frame 0 keeps its scale
     ring1 = object_mask(80, 95, 30) & ~moving[1]
     np.testing.assert_allclose(np.median(out[1][ring1] / exact[1][ring1]), 1.03, atol=5e-3)  # frame 1 follows
-    out2, _ = calibrate_to_plane(noisy, K, poses, moving, keep_first_scale=False)
+    out2, _ = calibrate_to_plane(noisy, K, poses, moving, scale="plane")
     # without it frame 0 is pulled most of the way to the plane (the bump biases the whole-table fit a little)
     assert abs(np.median(out2[0][ring] / exact[0][ring]) - 1) < 0.012
+
+
+def textured_table(poses: np.ndarray, normal=(0.0, -0.8, -0.6), d: float = -0.45) -> tuple[np.ndarray, np.ndarray]:
+    """Exact depth (T, H, W) and grey images (T, H, W) of a plane with a smooth texture fixed on it."""
+    n0 = np.asarray(normal) / np.linalg.norm(normal)
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    depth, images = [], []
+    for p in poses:
+        R, c = p[:3, :3], p[:3, 3]
+        z = (d - n0 @ c) / (rays @ (R.T @ n0))
+        X = (rays * z[..., None]) @ R.T + c  # first-frame coordinates of what each pixel sees
+        tex = sum(np.sin(k * X[..., 0] * 40 + 1.3 * k) * np.cos(k * X[..., 1] * 55 - 0.7 * k) / k for k in (1, 2, 3))
+        depth.append(np.where(z > 0, z, 0.0))
+        images.append((128 + 60 * tex).astype(np.float32))
+    return np.stack(depth), np.stack(images)
+
+
+def walk(steps: int, trans: np.ndarray) -> np.ndarray:
+    """Poses of a camera translating along ``trans`` (metres over the walk) while turning slightly."""
+    from egotraj_data.geometry import rpy_to_matrix
+
+    return np.stack([se3(rpy_to_matrix(np.radians([0.5, -0.8, 0.3]) * s), np.asarray(trans) * s)
+                     for s in np.linspace(0, 1, steps)])
+
+
+def test_the_plane_distance_is_measured_from_images_and_metric_poses():
+    from egotraj_builders.stages.support_plane import photometric_plane, support_plane
+
+    poses = walk(9, [0.03, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    moving = np.zeros(exact.shape, bool)
+    moving[:, 85:105, 60:80] = True
+    wrong = (exact * 1.03).astype(np.float32)  # the depth is 3 % too far everywhere
+    plane = support_plane(wrong[0], K, moving[0])
+    metric, report = photometric_plane(images, K, poses, plane, wrong, moving, frame_step=1, min_pixels=500)
+    assert metric is not None, report
+    n, d = metric
+    truth = np.array([0.0, -0.8, -0.6])
+    assert abs(abs(d) - 0.45) < 0.45 * 0.002, d  # the wrong depth said 0.4635
+    assert np.degrees(np.arccos(min(1.0, abs(n @ truth)))) < 0.2
+    assert abs(report["change"] + 0.03 / 1.03) < 0.003 and report["rel_sd"] < 0.005
+
+
+def test_without_translation_the_plane_distance_is_not_observable():
+    from egotraj_builders.stages.support_plane import photometric_plane, support_plane
+
+    poses = walk(6, [0.0, 0.0, 0.0])  # the head only turns
+    exact, images = textured_table(poses)
+    moving = np.stack([object_mask(70, 95)] * len(poses))
+    plane = support_plane(exact[0], K, moving[0])
+    metric, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, frame_step=1,
+                                       min_pixels=500)
+    assert metric is None and not report["rel_sd"] <= 0.005
+
+
+def test_photometric_scale_makes_the_depth_metric_near_the_object():
+    poses = walk(9, [0.03, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    moving = np.stack([object_mask(70 + 2 * t, 95) for t in range(len(poses))])
+    noisy = (exact * 1.03).astype(np.float32)
+    first, cal_first = calibrate_to_plane(noisy, K, poses, moving)  # poses not known to be metric
+    metric, cal = calibrate_to_plane(noisy, K, poses, moving, images=images, metric_poses=True,
+                                     photometric={"frame_step": 1, "min_pixels": 500})
+    assert cal_first.scale == "first" and cal.scale == "photometric" and cal.applied.all()
+    near = object_mask(80, 95, 30) & ~moving[5]
+    np.testing.assert_allclose(np.median(first[5][near] / exact[5][near]), 1.03, atol=3e-3)
+    np.testing.assert_allclose(np.median(metric[5][near] / exact[5][near]), 1.0, atol=3e-3)
