@@ -46,7 +46,8 @@ class PipelineConfig:
     refine_max_dist: float = 0.01
     dynamic_dilate_px: int = 12  # object hull dilation when masking it out of registration
     min_seg_score: float = 0.3
-    min_track_fraction: float = 0.2
+    min_track_fraction: float = 0.2  # a step needs this fraction of the tracks, or a refinement with
+    min_refine_fitness: float = 0.5  # this fitness (half the first-frame object cloud within refine_max_dist)
     min_points: int = 12
     min_reg_fitness: float = 0.2
     n_cloud_points: int = 8192

@@ -183,10 +183,15 @@ def _joint_fit(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma
 def fit_motion(xyz: np.ndarray, ok: np.ndarray, source, clip: Clip, depth: np.ndarray, poses: np.ndarray,
                cfg: PipelineConfig, exclude: np.ndarray | None = None, clip_uv: np.ndarray | None = None,
                vis2d: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
-    """Rigid motions M(t) (T, 4, 4) from the tracks, each refined against the first-frame object cloud."""
+    """Rigid motions M(t) (T, 4, 4) from the tracks, each refined against the first-frame object cloud.
+
+    Quality per step: ``refine_fitness`` / ``refine_rmse`` of the colored-ICP refinement (0 / NaN where
+    none ran) and ``refined`` (1 where the refinement was accepted and sets M(t); step 0 is the identity).
+    """
     T = len(xyz)
     M = np.tile(np.eye(4), (T, 1, 1))
-    fit_q, rmse_q = np.ones(T), np.zeros(T)
+    fit_q, rmse_q, refined = np.zeros(T), np.full(T, np.nan), np.zeros(T)
+    fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
     src_pts = np.asarray(source.points)
     H, W = depth.shape[1:]
     for t in range(1, T):
@@ -238,7 +243,9 @@ def fit_motion(xyz: np.ndarray, ok: np.ndarray, source, clip: Clip, depth: np.nd
                                                          lambda_geometric=cfg.refine_lambda)
         if fit_q[t] < 0.3 or not rmse_q[t] <= cfg.refine_max_rmse:  # trust only a tight fit
             M[t] = init
-    return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q}
+        else:
+            refined[t] = 1.0
+    return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined}
 
 
 def _near(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
@@ -308,15 +315,16 @@ def extract(clip: Clip, cfg: PipelineConfig, *, object_name: str | None = None, 
         res.camera_poses = poses
         res.init_bbox = minimal_bbox(pts0)
         res.points = _sample_cloud(pts0, rgb0, cfg.n_cloud_points)
-    kept = ok.sum(1) / max(1, n0)
+    kept = (ok & ok[0]).sum(1) / max(1, n0)  # of the first frame's tracked points with depth
     res.quality = {"reg_fitness": reg_fit, "reg_rmse": reg_rmse, "track_kept": kept, **qual}
     if res.calibration is not None:  # per step: 1 where the support-plane calibration rescaled the depth
         res.quality["depth_calibrated"] = res.calibration.applied.astype(np.float32)
         res.quality["depth_scale"] = res.calibration.scale  # "first", "plane", "photometric" or "none"
         if res.calibration.photometric is not None:  # the metric plane fit: pixels, frames, rel_sd, change
             res.quality["photometric_plane"] = res.calibration.photometric
+    support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0)  # what pins each step to frame 0
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask, track_kept=kept,
-                               n_points=n0, reg_fitness=reg_fit, cfg=cfg)
+                               n_points=n0, reg_fitness=reg_fit, cfg=cfg, refine_fitness=support)
     return res
 
 

@@ -24,8 +24,15 @@ def out_of_frame(mask: np.ndarray, margin: int = 1) -> bool:
 
 
 def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_kept: np.ndarray,
-          n_points: int, reg_fitness: np.ndarray, cfg) -> Drop | None:
-    """The first failed check as a :class:`Drop`, or None if the clip is kept."""
+          n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None) -> Drop | None:
+    """The first failed check as a :class:`Drop`, or None if the clip is kept.
+
+    A step counts as tracked when at least ``cfg.min_track_fraction`` of the first frame's tracked
+    points survive there, or when the colored-ICP refinement against the first frame's object cloud was
+    accepted there with fitness ``refine_fitness[t] >= cfg.min_refine_fitness`` (0 where it was not):
+    then the object's surface itself pins the pose, as when a lid is opened or a bottle shaken faster
+    than the 2D tracks can follow.
+    """
     if is_rigid is False:
         return Drop("rigidity", "the manipulated object is not rigid")
     if seg_score < cfg.min_seg_score:
@@ -34,9 +41,17 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
         return Drop("segment", "object is out of frame in the observation (mask touches the border)")
     if n_points < cfg.min_points:
         return Drop("track", f"only {n_points} tracked points with depth (< {cfg.min_points})")
-    if len(track_kept) and float(np.min(track_kept)) < cfg.min_track_fraction:
-        return Drop("track", f"only {100 * float(np.min(track_kept)):.0f}% of the points survive "
-                             f"(< {100 * cfg.min_track_fraction:.0f}%)")
+    kept = np.asarray(track_kept, float)
+    lost = kept < cfg.min_track_fraction
+    if refine_fitness is not None:
+        lost &= ~(np.asarray(refine_fitness, float) >= cfg.min_refine_fitness)
+    if lost.any():
+        t = int(np.flatnonzero(lost)[0])
+        why = "" if refine_fitness is None else (f", and the refinement against the first frame is not tight "
+                                                  f"there (fitness {float(refine_fitness[t]):.2f} < "
+                                                  f"{cfg.min_refine_fitness})")
+        return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
+                             f"(< {100 * cfg.min_track_fraction:.0f}%){why}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "

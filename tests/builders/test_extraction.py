@@ -175,6 +175,19 @@ def test_curation_drops_non_rigid_and_out_of_frame(clip_dir, tmp_path):
     assert out_of_frame(m) and not out_of_frame(np.pad(np.ones((2, 2), bool), 4))
 
 
+def test_a_step_with_lost_tracks_is_kept_only_where_the_refinement_pins_it():
+    from egotraj_builders.stages.curate import check
+
+    cfg = load_config()
+    kept = np.array([1.0, 0.8, 0.1, 0.05])  # the tracks are lost from step 2 (a lid flipped open)
+    common = dict(is_rigid=True, seg_score=0.9, mask=np.pad(np.ones((4, 4), bool), 4), track_kept=kept,
+                  n_points=200, reg_fitness=np.ones(4), cfg=cfg)
+    assert check(**common) is not None  # tracks alone: dropped
+    assert check(**common, refine_fitness=np.array([1.0, 0.9, 0.8, 0.7])) is None
+    drop = check(**common, refine_fitness=np.array([1.0, 0.9, 0.8, 0.2]))
+    assert drop.stage == "track" and "step 3" in drop.reason and "fitness 0.20" in drop.reason
+
+
 def test_config_rejects_unknown_parameters(tmp_path):
     with pytest.raises(TypeError, match="has no parameter"):
         load_config("egotraj", {"track": {"backend": "lk", "params": {"windw": 3}}})
