@@ -173,9 +173,10 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     m = n / d
     A = np.zeros((3, 3))
     for sigma in blurs:
-        g, gx, gy = _gray_pyramid(images, sigma)
-        keep = np.argsort(-np.hypot(gx[0, vv, uu], gy[0, vv, uu]), kind="stable")[:max_pixels]
-        r, I0 = rays_all[keep], g[0, vv[keep], uu[keep]]
+        used_frames = [0, *frames]  # only these are blurred and kept (memory: 3 float maps a frame)
+        g, gx, gy = (dict(zip(used_frames, a)) for a in _gray_pyramid(images[used_frames], sigma))
+        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
+        r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
         for _ in range(iters):
             A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
             X0 = r / (r @ m)[:, None]

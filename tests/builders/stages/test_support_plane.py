@@ -133,6 +133,7 @@ def test_the_plane_distance_is_measured_from_images_and_metric_poses():
 
     poses = walk(9, [0.03, -0.01, 0.01])
     exact, images = textured_table(poses)
+    images = images * (1 + 0.03 * np.arange(9))[:, None, None] - 2.0 * np.arange(9)[:, None, None]  # exposure
     moving = np.zeros(exact.shape, bool)
     moving[:, 85:105, 60:80] = True
     wrong = (exact * 1.03).astype(np.float32)  # the depth is 3 % too far everywhere
