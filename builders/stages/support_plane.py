@@ -144,6 +144,10 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     plane's distance at the object moves by more than ``max_change``, or when its relative standard
     error exceeds ``max_rel_sd`` (a camera that only rotates).
 
+    Assumptions: a textured, roughly Lambertian support surface (a gain and bias per frame absorb
+    exposure changes), rectified pinhole frames (``K``), global shutter. A texture-less or glossy table
+    gives too few usable pixels or an unobservable fit, and the caller keeps the depth's own scale.
+
     Args:
         images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey).
         K: (3, 3) intrinsics. poses: (T, 4, 4) ``T_first_from_t``, metres.
