@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from egotraj_data.geometry import backproject_depth
+from egotraj_data.geometry import backproject_depth, backproject_pixels
 
 
 @dataclass
@@ -54,6 +54,18 @@ def _affine_basis(u, v, size: tuple[int, int]) -> np.ndarray:
     return np.stack([np.ones_like(u), u / W - 0.5, v / H - 0.5], -1)
 
 
+def _huber_weights(res: np.ndarray, k: float = 1.5, eps: float = 1e-12) -> np.ndarray:
+    """IRLS weights of the Huber loss: 1 within ``k`` robust sigmas (1.4826 MAD) of 0, ``k sigma / |r|`` beyond."""
+    scale = k * (1.4826 * np.median(np.abs(res)) + eps)
+    return np.minimum(1.0, scale / np.maximum(np.abs(res), 1e-12))
+
+
+def _centroid(mask: np.ndarray) -> tuple[float, float] | None:
+    """Mean pixel ``(u, v)`` of a boolean mask, None when it is empty."""
+    v, u = np.nonzero(mask)
+    return (float(u.mean()), float(v.mean())) if len(u) else None
+
+
 def fit_affine_ratio(uv: np.ndarray, ratio: np.ndarray, size: tuple[int, int], iters: int = 8,
                      huber: float = 1.5) -> np.ndarray:
     """Robust fit of ``ratio ≈ a + b u' + c v'`` (Huber IRLS, scale from the MAD); returns ``[a, b, c]``."""
@@ -63,8 +75,7 @@ def fit_affine_ratio(uv: np.ndarray, ratio: np.ndarray, size: tuple[int, int], i
     for _ in range(iters):
         sw = np.sqrt(w)
         coef = np.linalg.lstsq(A * sw[:, None], ratio * sw, rcond=None)[0]
-        r = np.abs(ratio - A @ coef) / (huber * (1.4826 * np.median(np.abs(ratio - A @ coef)) + 1e-12))
-        w = np.where(r <= 1, 1.0, 1.0 / np.maximum(r, 1e-12))
+        w = _huber_weights(ratio - A @ coef, huber)
     return coef
 
 
@@ -112,12 +123,11 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, rin
     return n, d
 
 
-def _gray_pyramid(images: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _blurred(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Blurred grey frames (T, H, W) float32 and their x / y derivatives (intensity per pixel)."""
     import cv2
 
-    g = np.stack([cv2.GaussianBlur(cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f, (0, 0), sigma)
-                  .astype(np.float32) for f in images])
+    g = np.stack([cv2.GaussianBlur(f, (0, 0), sigma).astype(np.float32) for f in gray])
     gx = np.stack([cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8 for f in g])
     gy = np.stack([cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8 for f in g])
     return g, gx, gy
@@ -170,15 +180,17 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     vv, uu = np.nonzero(on)
     if len(uu) < min_pixels or T < 2:
         return None, report
-    rays_all = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones(len(uu))], 1)
+    rays_all = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # z = 1
     inv = np.linalg.inv(poses)  # camera t from first
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    used_frames = [0, *frames]  # only these are converted, blurred and kept (memory: 3 float maps a frame)
+    gray = np.stack([cv2.cvtColor(images[t], cv2.COLOR_RGB2GRAY) if images[t].ndim == 3 else images[t]
+                     for t in used_frames])
     m = n / d
     A = np.zeros((3, 3))
     for sigma in blurs:
-        used_frames = [0, *frames]  # only these are blurred and kept (memory: 3 float maps a frame)
-        g, gx, gy = (dict(zip(used_frames, a)) for a in _gray_pyramid(images[used_frames], sigma))
+        g, gx, gy = (dict(zip(used_frames, a)) for a in _blurred(gray, sigma))
         keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
         r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
         for _ in range(iters):
@@ -199,8 +211,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
                 It, Gx, Gy = (cv2.remap(img, mu, mv, cv2.INTER_LINEAR)[:, 0] for img in (g[t], gx[t], gy[t]))
                 gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
                 res = gain * It + bias - I0[ok]
-                scale = 1.5 * (1.4826 * np.median(np.abs(res)) + 1e-6)
-                w = np.minimum(1.0, scale / np.maximum(np.abs(res), 1e-12))  # Huber
+                w = _huber_weights(res, 1.5, eps=1e-6)
                 zt, X, Xo = z[ok], Xt[ok], X0[ok]
                 dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt,
                                         -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
@@ -218,8 +229,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     d_new = 1.0 / np.linalg.norm(m)
     n_new = m * d_new
     grad = -m / np.linalg.norm(m) ** 3  # d d / d m
-    v0, u0 = np.nonzero(moving[0]) if moving[0].any() else (np.array([H / 2]), np.array([W / 2]))
-    ray = np.array([(u0.mean() - cx) / fx, (v0.mean() - cy) / fy, 1.0])
+    ray = backproject_pixels(np.array(_centroid(moving[0]) or (W / 2, H / 2)), 1.0, K)
     with np.errstate(all="ignore"):
         ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12  # no parallax: the distance is unobservable
         var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
@@ -274,7 +284,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
         plane, scale = (metric, "photometric") if metric is not None else (plane, "first")
     n0, d0 = plane
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
-    rays = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu)], -1)
+    rays = backproject_pixels(np.stack([uu, vv], -1), np.ones_like(uu), K)  # (H, W, 3), z = 1
     basis = _affine_basis(uu, vv, (H, W))  # (H, W, 3)
     for t in range(T):
         R, c = poses[t][:3, :3], poses[t][:3, 3]  # X_first = R X_t + c
@@ -294,8 +304,8 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
         coeffs[t], applied[t] = coef, True
 
     def at_object(t: int) -> float:
-        v0, u0 = np.nonzero(moving[t])
-        return float(_affine_basis(u0.mean(), v0.mean(), (H, W)) @ coeffs[t]) if len(u0) else float(coeffs[t, 0])
+        c = _centroid(moving[t])
+        return float(_affine_basis(*c, (H, W)) @ coeffs[t]) if c else float(coeffs[t, 0])
 
     if scale == "first" and applied[0]:  # the plane fixes tilt and drift, not the absolute scale: keep frame 0's
         coeffs[applied] /= at_object(0)
