@@ -15,12 +15,13 @@ import json
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np
-from egotraj_builders.clip import read_clip
+from egotraj_builders.clip_dir import read_clip
 from egotraj_builders.config import load_config
 from egotraj_builders.pipeline import extract
 from egotraj_builders.synthetic.clip_layout import write_clip
@@ -40,6 +41,9 @@ def errors(res, gt) -> dict:
 
 
 def main() -> None:
+    import open3d as o3d
+
+    o3d.utility.set_max_threads(1)  # one core, and deterministic (threaded reductions are not)
     ap = argparse.ArgumentParser()
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--size", type=int, default=448)
@@ -59,7 +63,7 @@ def main() -> None:
                 clip = read_clip(d)
                 over = {"depth": {"backend": "oracle", "params": {"noise_level": noise, "seed": seed}}}
                 if mode == "given":
-                    clip.camera_poses = np.asarray(gt["camera_poses"])
+                    clip = replace(clip, T_world_camera=np.asarray(gt["camera_poses"]))
                     over["camera"] = {"backend": "given"}
                 t0 = time.perf_counter()
                 res = extract(clip, load_config(args.preset, over))

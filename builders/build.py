@@ -14,7 +14,6 @@ import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 from egotraj_builders.readers.common import ClipTask
 from tqdm import tqdm
 
@@ -26,132 +25,46 @@ SPLIT_ORDER = ("train", "validation", "test")
 
 @dataclass(frozen=True)
 class BuildConfig:
-    """What to build with. ``backends`` is a preset name; ``overrides`` a stage dict as in ``--backends``.
+    """What to build with: a preset name, stage overrides as in ``--backends``, and the shard layout.
 
-    ``auto`` chooses the oracle depth / mask / localisation / description backends when the raw set
-    carries the synthetic ground-truth sidecar, and the model backends otherwise.
+    Each source's reader names its default backends (``STAGES``), and the oracles it uses when the raw set
+    carries the synthetic ground-truth sidecar (``SIDECAR_STAGES``); ``overrides`` win over both.
     """
 
     preset: str = "egotraj"
     overrides: dict | None = None
-    localize: str = "auto"  # auto | oracle | window | motion | llm
-    describe: str = "auto"  # HOT3D descriptions: auto | oracle | llm
     shard_maxcount: int = 1000
     jpeg_quality: int = 90
-    n_points: int = 8192
 
 
 def make_reader(source: str, root: str):
-    if source == "egoexo4d":
-        from egotraj_builders.readers.egoexo4d import EgoExo4DReader
+    """The reader of ``source`` (from :data:`egotraj_builders.registry.READERS`) for the raw root."""
+    from egotraj_builders.registry import READERS
 
-        return EgoExo4DReader(root)
-    if source == "hot3d":
-        from egotraj_builders.readers.hot3d import Hot3DClipsReader
-
-        return Hot3DClipsReader(root)
-    raise KeyError(f"unknown source {source!r}; known: egoexo4d, hot3d")
+    return READERS.resolve(source)(root)
 
 
-def slice_clip(clip, sel: np.ndarray):
-    """The clip restricted to frames ``sel`` (indices into it), extras included."""
-    from egotraj_builders.clip import Clip
-
-    T = clip.n_frames
-    extras = {k: (v[sel] if isinstance(v, np.ndarray) and v.ndim and len(v) == T else v) for k, v in clip.extras.items()}
-    if "gt_instances" in extras:
-        extras["gt_mask"] = extras["gt_instances"][0] == extras["gt_object_instance"]
-    return Clip(clip.rgb[sel], clip.K, None if clip.depth is None else clip.depth[sel], clip.mask if sel[0] == 0
-                else None, clip.meta, None if clip.camera_poses is None else clip.camera_poses[sel],
-                None if clip.frames is None else clip.frames[sel], clip.root, extras)
-
-
-def _span(clip, task: ClipTask, how: str) -> tuple[float, float]:
-    times = clip.extras["times"]
-    if how == "auto":
-        how = "oracle" if "gt_span" in clip.extras else "llm"
-    if how == "oracle":
-        if "gt_span" not in clip.extras:
-            raise ValueError("localisation 'oracle' needs the synthetic ground-truth sidecar")
-        return clip.extras["gt_span"]
-    from egotraj_builders.registry import LOCALIZE
-
-    return LOCALIZE.create(how).localize(task.timestamp, clip.rgb, times, task.text, task.object_name)
-
-
-def _localize(clip, task: ClipTask, how: str):
-    start, end = _span(clip, task, how)
-    times = clip.extras["times"]
-    sel = np.flatnonzero((times >= start - 1e-6) & (times <= end + 1e-6))
-    if len(sel) < 2:
-        raise ValueError(f"localised span [{start:.2f}, {end:.2f}] s holds fewer than 2 frames")
-    return slice_clip(clip, sel)
-
-
-def _pipeline_config(cfg: BuildConfig, clip):
+def pipeline_config(cfg: BuildConfig, reader, task: ClipTask):
+    """The pipeline config of one task: the preset, the source's defaults, its oracles, the user's overrides."""
     from egotraj_builders.config import load_config
 
-    over = {}
-    if "gt_depth" in clip.extras:  # the synthetic sidecar: oracles
-        over = {"segment": {"backend": "oracle"}, "depth": {"backend": "oracle"}}
+    over = dict(reader.STAGES)
+    if task.sidecar:
+        over.update(reader.SIDECAR_STAGES)
     over.update(cfg.overrides or {})
     return load_config(cfg.preset, over)
 
 
-def process_egoexo4d(task: ClipTask, reader, cfg: BuildConfig) -> dict:
+def process_clip(task: ClipTask, reader, cfg: BuildConfig) -> dict:
+    """Load, extract and turn one task into ``{"record": ...}`` or ``{"failed": {"stage", "reason"}}``."""
     from egotraj_builders.pipeline import extract
     from egotraj_builders.records import make_record
 
-    clip = _localize(reader.load_clip(task), task, cfg.localize)
-    pcfg = _pipeline_config(cfg, clip)
-    res = extract(clip, pcfg)
+    pcfg = pipeline_config(cfg, reader, task)
+    res = extract(reader.load_clip(task), pcfg)
     if res.dropped is not None:
         return {"failed": {"stage": res.dropped.stage, "reason": res.dropped.reason}}
-    traj = {"positions": res.positions, "rotvecs": res.rotvecs, "quaternions": res.quaternions,
-            "camera_poses": res.camera_poses}
-    depth = clip.extras.get("gt_depth", clip.depth)
-    return {"record": make_record(task, clip, traj, depth0=depth[0], mask=res.mask, points=res.points,
-                                  init_bbox=res.init_bbox, quality=res.quality, seg_score=res.seg_score,
-                                  object_name=res.object_name, is_rigid=res.is_rigid, text=task.text,
-                                  backends=pcfg.backend_names(), params_hash=pcfg.params_hash(), split=task.split,
-                                  jpeg_quality=cfg.jpeg_quality)}
-
-
-def process_hot3d(task: ClipTask, reader, cfg: BuildConfig) -> dict:
-    from egotraj_builders.pipeline import _object_cloud, _sample_cloud
-    from egotraj_builders.records import make_record
-    from egotraj_builders.registry import DEPTH
-    from egotraj_builders.stages.poses import trajectory_from_poses
-    from egotraj_builders.stages.rotation import minimal_bbox
-
-    clip = reader.load_clip(task)
-    how = cfg.describe if cfg.describe != "auto" else ("oracle" if "gt_action" in clip.extras else "llm")
-    if how == "oracle":
-        text = clip.extras["gt_action"]["text"]
-        clip = _localize(clip, task, "oracle")
-    else:
-        from egotraj_builders.llm import ChatClient, describe_hot3d
-
-        text, start, end = describe_hot3d(ChatClient.from_env(), clip.rgb, clip.extras["times"], task.object_name)
-        times = clip.extras["times"]
-        clip = slice_clip(clip, np.flatnonzero((times >= start) & (times <= end)))
-    pcfg = _pipeline_config(cfg, clip)
-    depth = DEPTH.create(pcfg.depth.backend, pcfg.depth.params).estimate(clip)
-    mask = clip.extras.get("gt_mask", clip.mask)
-    if mask is None or not mask.any():
-        return {"failed": {"stage": "segment", "reason": "no object mask in the first frame"}}
-    pts, rgb = _object_cloud(clip, depth[0], mask)
-    if len(pts) < 10:
-        return {"failed": {"stage": "depth", "reason": f"only {len(pts)} object pixels with depth"}}
-    traj = trajectory_from_poses(clip.extras["T_world_camera"], clip.extras["T_world_object"], pts.mean(0))
-    T = len(traj["positions"])
-    backends = {**pcfg.backend_names(), "trajectory": "hot3d_ground_truth", "describe": how}
-    return {"record": make_record(task, clip, traj, depth0=depth[0], mask=mask,
-                                  points=_sample_cloud(pts, rgb, cfg.n_points), init_bbox=minimal_bbox(pts),
-                                  quality={"reg_fitness": np.ones(T), "reg_rmse": np.zeros(T),
-                                           "track_kept": np.ones(T)}, seg_score=1.0,
-                                  object_name=task.object_name, is_rigid=True, text=text, backends=backends,
-                                  params_hash=pcfg.params_hash(), split=task.split, jpeg_quality=cfg.jpeg_quality)}
+    return {"record": make_record(task, res, pcfg, jpeg_quality=cfg.jpeg_quality)}
 
 
 _READERS: dict[tuple[str, str], object] = {}
@@ -173,9 +86,13 @@ def process_task(task: ClipTask, root: str, work: str, cfg: BuildConfig) -> str:
     reader = _READERS.get((task.source, root)) or _READERS.setdefault((task.source, root),
                                                                      make_reader(task.source, root))
     try:
-        result = (process_egoexo4d if task.source == "egoexo4d" else process_hot3d)(task, reader, cfg)
+        result = process_clip(task, reader, cfg)
     except Exception as e:  # one bad clip must not stop a build: record it, named
-        result = {"failed": {"stage": "error", "reason": f"{type(e).__name__}: {e}"}}
+        from egotraj_builders.pipeline import StageError
+
+        stage = e.stage if isinstance(e, StageError) else "error"
+        result = {"failed": {"stage": stage, "reason": str(e) if isinstance(e, StageError)
+                             else f"{type(e).__name__}: {e}"}}
     if "failed" in result:
         _atomic_write(failed, json.dumps({"key": task.key, "split": task.split, "source": task.source,
                                           **result["failed"]}, sort_keys=True).encode())
@@ -269,7 +186,9 @@ def build(out: str | Path, *, egoexo4d: str | Path | None = None, hot3d: str | P
           cfg: BuildConfig | None = None, workers: int = 1, executor: str = "local") -> dict:
     """Build (or resume) a dataset directory from the given raw roots; returns a summary."""
     from egotraj_builders.card import write_card
-    from egotraj_builders.stats import write_manifest, write_stats
+    from egotraj_builders.stats import write_stats
+
+    from egotraj_data.shards import write_manifest
 
     cfg = cfg or BuildConfig()
     out = Path(out)

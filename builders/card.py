@@ -1,5 +1,6 @@
 """The dataset card (``DATASET/README.md``): YAML generated from the schema and the build, prose from
-the template in ``cards/``. Never hand-edited: ``egotraj build`` rewrites it."""
+the template in ``cards/``. Never hand-edited: ``egotraj build`` rewrites it.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import yaml
 
 from egotraj_data import __version__, schema
+from egotraj_data.layout import card_metadata
 
 SOURCES = {"train": "Ego-Exo4D", "validation": "Ego-Exo4D", "test": "HOT3D"}
 
@@ -20,22 +22,19 @@ def _template() -> str:
 
 
 def card_yaml(splits: dict[str, dict]) -> dict:
+    """The card's YAML: licence and tags, and the configs and features ``load_dataset`` reads."""
     n = sum(s["num_examples"] for s in splits.values())
     size = "n<1K" if n < 1000 else "1K<n<10K" if n < 10_000 else "10K<n<100K" if n < 100_000 else "100K<n<1M"
     return {
         "license": "other", "license_name": "ego-exo4d-and-hot3d-derived",
         "license_link": "https://ego-exo4d-data.org/", "pretty_name": "EgoTraj", "language": ["en"],
         "task_categories": ["robotics"], "tags": ["webdataset", "egocentric", "6dof", "trajectories", "egotraj"],
-        "size_categories": [size],
-        "configs": [{"config_name": "default", "default": True,
-                     "data_files": [{"split": s, "path": f"data/{s}-*.tar"} for s in splits]}],
-        "dataset_info": {"features": schema.card_features_yaml(),
-                         "splits": [{"name": s, "num_bytes": int(v["num_bytes"]), "num_examples": int(v["num_examples"])}
-                                    for s, v in splits.items()]},
+        "size_categories": [size], **card_metadata(splits),
     }
 
 
 def write_card(out: Path, splits: dict[str, dict]) -> Path:
+    """Write ``out/README.md`` from the template, the schema and the build's splits and stats."""
     stats = json.loads((out / "stats.json").read_text()) if (out / "stats.json").exists() else {}
     rows = "\n".join(f"| {s} | {v['num_examples']} | {SOURCES.get(s, '')} |" for s, v in splits.items())
     backends = ", ".join(sorted(stats.get("backends", []))) or "see each sample's `backends` field"

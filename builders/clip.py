@@ -1,157 +1,177 @@
-"""The clip-directory contract that ``egotraj extract`` reads, and its reader.
+"""What the pipeline works on: a typed :class:`Clip` (and its optional synthetic :class:`Truth`).
 
-``CLIP_DIR/rgb/000000.jpg`` (or ``.png``), one per frame, in order; ``depth/000000.png`` (uint16 mm)
-or ``depth/000000.npy`` (float32 metres), optional; ``intrinsics.json`` (``fx, fy, cx, cy, width,
-height``, pixels); ``mask.png`` (first-frame object mask, non-zero = object), optional;
-``meta.json`` (``fps``, ``action``, ``object``, optional ``box`` [x1, y1, x2, y2]), optional.
-Depth 0 or non-finite means "no measurement" and becomes NaN here. Every error is one line naming
-the file (and the field).
+A clip is a short video window: frames, intrinsics, the time of each frame, and whatever the raw data
+knows about it (sensor depth, a first-frame object mask, metric camera poses, object poses, the action
+description). Readers build clips from raw datasets; :mod:`egotraj_builders.clip_dir` reads and writes the
+clip-directory contract of ``egotraj extract``. Stages never read anything that is not a field here.
+
+Conventions: images (T, H, W, 3) uint8 RGB; depth (T, H, W) float32 metres, NaN = no measurement; poses
+``T_first_from_t`` (T, 4, 4), metres, OpenCV camera axes (x right, y down, z forward); times in seconds on
+the source's clock.
 """
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from egotraj_data.conventions import DEPTH_SCALE_MM
 from egotraj_data.errors import EgoTrajError
-from egotraj_data.geometry import intrinsics_matrix
-
-INTRINSICS_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+from egotraj_data.geometry import se3_inverse
 
 
 class ClipError(EgoTrajError, ValueError):
-    """Unusable clip input; the message names the file."""
+    """Unusable clip input; the message names the file (and the field)."""
 
 
-@dataclass
+@dataclass(frozen=True)
+class Truth:
+    """Synthetic ground truth of a clip: read only by oracle backends and accuracy benchmarks.
+
+    Attributes:
+        depth: (T, H, W) exact depth, metres, NaN = nothing hit.
+        instances: (T, H, W) uint8 instance ids (0 = background).
+        object_instance: instance id of the manipulated object.
+        hand_instance: instance id of the hand, if there is one.
+        span: the action's true ``(start_s, end_s)`` on the clip's clock.
+        text: the action's description as generated.
+    """
+
+    depth: np.ndarray | None = None
+    instances: np.ndarray | None = None
+    object_instance: int | None = None
+    hand_instance: int | None = None
+    span: tuple[float, float] | None = None
+    text: str | None = None
+
+    @property
+    def mask(self) -> np.ndarray | None:
+        """(H, W) bool: the manipulated object in the first frame."""
+        if self.instances is None or self.object_instance is None:
+            return None
+        return self.instances[0] == self.object_instance
+
+    @property
+    def dynamic(self) -> np.ndarray | None:
+        """(T, H, W) bool: the hand's pixels per frame (other moving things), if known."""
+        if self.instances is None or self.hand_instance is None:
+            return None
+        return self.instances == self.hand_instance
+
+    def select(self, idx: np.ndarray) -> Truth:
+        """The truth of frames ``idx`` (indices into the clip)."""
+        return replace(self, depth=None if self.depth is None else self.depth[idx],
+                       instances=None if self.instances is None else self.instances[idx])
+
+
+@dataclass(frozen=True)
 class Clip:
-    """A loaded clip. Images (T, H, W, 3) uint8 RGB; depth (T, H, W) float32 metres, NaN = none."""
+    """A loaded clip. See the module docstring for units and frames.
+
+    Attributes:
+        rgb: (T, H, W, 3) uint8 RGB frames, undistorted pinhole images.
+        K: (3, 3) pinhole intrinsics of those frames, pixels.
+        times: (T,) seconds of each frame on the source's clock.
+        frames: (T,) int index of each frame in the source video.
+        fps: sampling rate of the clip (Hz).
+        depth: (T, H, W) float32 sensor depth, metres, NaN = none; None when the source has none.
+        mask: (H, W) bool first-frame mask of the manipulated object, when the source has one.
+        masks: (T, H, W) bool per-frame masks of the object, when the source has them (HOT3D's modal
+            masks); a selection's ``mask`` is then its first frame's.
+        T_world_camera: (T, 4, 4) camera poses in metres from outside the images (Aria MPS, HOT3D's
+            headset, ``camera_poses.json``) in any fixed world frame; None when the camera motion must be
+            estimated. :attr:`camera_poses` gives them as ``T_first_from_t``.
+        T_world_object: (T, 4, 4) ground-truth poses of the manipulated object in the same world frame
+            (HOT3D), metres; None otherwise. :attr:`object_poses` gives them in the first camera frame.
+        action: the action description ("C picks up the mug."), "" when unknown.
+        object_name: the manipulated object's name, when known.
+        timestamp: the description's time on the source's clock, when it is a point in time.
+        box: a prompt box ``[x1, y1, x2, y2]`` (pixels) around the object in the first frame.
+        interaction_box: a hand-object detector's box of the interacted object in the first frame.
+        root: the directory the clip came from, for messages and side files.
+        truth: synthetic ground truth (oracle backends only).
+    """
 
     rgb: np.ndarray
     K: np.ndarray
+    times: np.ndarray
+    frames: np.ndarray
+    fps: float = 20.0
     depth: np.ndarray | None = None
     mask: np.ndarray | None = None
-    meta: dict = field(default_factory=dict)
-    camera_poses: np.ndarray | None = None  # (T, 4, 4) T_first_from_t, if known
-    frames: np.ndarray | None = None  # source frame indices
+    masks: np.ndarray | None = None
+    T_world_camera: np.ndarray | None = None
+    T_world_object: np.ndarray | None = None
+    action: str = ""
+    object_name: str | None = None
+    timestamp: float | None = None
+    box: tuple[float, float, float, float] | None = None
+    interaction_box: tuple[float, float, float, float] | None = None
     root: Path | None = None
-    extras: dict = field(default_factory=dict)  # backend-specific side inputs (e.g. synthetic truth)
+    truth: Truth | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_frames(cls, rgb: np.ndarray, K: np.ndarray, *, fps: float = 20.0, **kw) -> Clip:
+        """A clip of consecutive frames ``0..T-1`` at ``fps`` (times ``i / fps``)."""
+        n = len(rgb)
+        return cls(rgb, np.asarray(K, float), np.arange(n) / float(fps), np.arange(n), float(fps), **kw)
 
     @property
     def n_frames(self) -> int:
+        """Number of frames T."""
         return len(self.rgb)
 
     @property
     def size(self) -> tuple[int, int]:
+        """Image size ``(width, height)`` in pixels."""
         return self.rgb.shape[2], self.rgb.shape[1]
 
+    def _to_first(self, poses: np.ndarray) -> np.ndarray:
+        """``poses`` in the first camera frame; as they are when the world already is that frame (to 1e-9)."""
+        first = self.T_world_camera[0]
+        if np.abs(first - np.eye(4)).max() <= 1e-9:
+            return poses
+        return se3_inverse(first) @ poses
 
-def _imread(path: Path, flags) -> np.ndarray:
-    import cv2
+    @property
+    def camera_poses(self) -> np.ndarray | None:
+        """(T, 4, 4) ``T_first_from_t`` (identity at t = 0), metres, when the camera poses are given."""
+        return None if self.T_world_camera is None else self._to_first(self.T_world_camera)
 
-    img = cv2.imread(str(path), flags)
-    if img is None:
-        raise ClipError(f"{path}: cannot decode image (corrupt or not an image)")
-    return img
+    @property
+    def object_poses(self) -> np.ndarray | None:
+        """(T, 4, 4) ``T_first_from_object``: the object's pose in the first camera frame, when given."""
+        if self.T_world_object is None:
+            return None
+        if self.T_world_camera is None:
+            raise ValueError("a clip with object poses needs camera poses (they share the world frame)")
+        return self._to_first(self.T_world_object)
 
+    def select(self, idx) -> Clip:
+        """The clip restricted to frames ``idx`` (indices into it, increasing).
 
-def read_intrinsics(path: Path) -> tuple[np.ndarray, int, int]:
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ClipError(f"{path}: missing (needs {', '.join(INTRINSICS_KEYS)})") from None
-    except json.JSONDecodeError as e:
-        raise ClipError(f"{path}: not valid JSON ({e})") from None
-    missing = [k for k in INTRINSICS_KEYS if k not in d]
-    if missing:
-        raise ClipError(f"{path}: missing key(s) {missing}")
-    bad = [k for k in INTRINSICS_KEYS if not isinstance(d[k], (int, float)) or not np.isfinite(d[k]) or d[k] <= 0]
-    if bad:
-        raise ClipError(f"{path}: key(s) {bad} must be positive numbers")
-    return intrinsics_matrix(d["fx"], d["fy"], d["cx"], d["cy"]), int(d["width"]), int(d["height"])
+        The first-frame mask is the selection's first frame's when per-frame masks are known, and is kept
+        only when the selection starts at frame 0 otherwise.
+        """
+        idx = np.asarray(idx, dtype=np.int64)
+        if idx.ndim != 1 or not len(idx) or np.any(np.diff(idx) <= 0):
+            raise ValueError(f"select needs increasing frame indices, got {idx.tolist()[:8]}")
+        masks = None if self.masks is None else self.masks[idx]
+        mask = masks[0] if masks is not None else (self.mask if idx[0] == 0 else None)
 
+        def cut(a):
+            return None if a is None else a[idx]
 
-def _frame_files(folder: Path, exts: tuple[str, ...]) -> list[Path]:
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in exts) if folder.is_dir() else []
-    return files
+        return replace(self, rgb=self.rgb[idx], times=self.times[idx], frames=self.frames[idx], depth=cut(self.depth),
+                       mask=mask, masks=masks, T_world_camera=cut(self.T_world_camera),
+                       T_world_object=cut(self.T_world_object),
+                       truth=None if self.truth is None else self.truth.select(idx))
 
-
-def read_depth_file(path: Path) -> np.ndarray:
-    """One depth frame in metres, NaN where there is no measurement (0 or non-finite)."""
-    import cv2
-
-    if path.suffix == ".npy":
-        try:
-            d = np.load(path, allow_pickle=False).astype(np.float32)
-        except Exception as e:
-            raise ClipError(f"{path}: cannot read depth ({type(e).__name__}: {e})") from None
-    else:
-        raw = _imread(path, cv2.IMREAD_UNCHANGED)
-        if raw.dtype != np.uint16 or raw.ndim != 2:
-            raise ClipError(f"{path}: depth PNG must be single-channel 16-bit (mm), got {raw.dtype} {raw.shape}")
-        d = raw.astype(np.float32) / DEPTH_SCALE_MM
-    d = d.copy()
-    d[~np.isfinite(d) | (d <= 0)] = np.nan
-    return d
-
-
-def read_clip(root: str | Path, *, camera_poses: str | Path | None = None) -> Clip:
-    """Load a clip directory; raise :class:`ClipError` with a one-line reason on unusable input."""
-    import cv2
-
-    root = Path(root)
-    if not root.is_dir():
-        raise ClipError(f"{root}: not a directory")
-    rgb_files = _frame_files(root / "rgb", (".jpg", ".jpeg", ".png"))
-    if not rgb_files:
-        raise ClipError(f"{root / 'rgb'}: no frames (expected rgb/000000.jpg or .png)")
-    K, w, h = read_intrinsics(root / "intrinsics.json")
-    rgb = []
-    for p in rgb_files:
-        img = _imread(p, cv2.IMREAD_COLOR)
-        if img.shape[:2] != (h, w):
-            raise ClipError(f"{p}: image is {img.shape[1]}x{img.shape[0]}, intrinsics.json says {w}x{h}")
-        rgb.append(img[..., ::-1])
-    clip = Clip(np.stack(rgb), K, root=root)
-    depth_files = _frame_files(root / "depth", (".png", ".npy"))
-    if depth_files:
-        if len(depth_files) != len(rgb_files):
-            raise ClipError(f"{root / 'depth'}: {len(depth_files)} depth frames for {len(rgb_files)} rgb frames")
-        depth = np.stack([read_depth_file(p) for p in depth_files])
-        if depth.shape[1:] != (h, w):
-            raise ClipError(f"{depth_files[0]}: depth is {depth.shape[2]}x{depth.shape[1]}, expected {w}x{h}")
-        if not np.isfinite(depth[0]).any():
-            raise ClipError(f"{depth_files[0]}: no valid depth in the first frame (all 0 / NaN)")
-        clip.depth = depth
-    if (root / "mask.png").exists():
-        m = _imread(root / "mask.png", cv2.IMREAD_UNCHANGED)
-        m = m.max(axis=2) if m.ndim == 3 else m
-        if m.shape != (h, w):
-            raise ClipError(f"{root / 'mask.png'}: mask is {m.shape[1]}x{m.shape[0]}, expected {w}x{h}")
-        if not m.any():
-            raise ClipError(f"{root / 'mask.png'}: mask is empty (no non-zero pixel)")
-        clip.mask = m > 0
-    if (root / "meta.json").exists():
-        try:
-            clip.meta = json.loads((root / "meta.json").read_text())
-        except json.JSONDecodeError as e:
-            raise ClipError(f"{root / 'meta.json'}: not valid JSON ({e})") from None
-    if camera_poses is not None:
-        clip.camera_poses = read_camera_poses(Path(camera_poses), clip.n_frames)
-    return clip
-
-
-def read_camera_poses(path: Path, n_frames: int) -> np.ndarray:
-    """Known camera poses: JSON (T, 4, 4) ``T_first_from_t`` (or ``{"camera_poses": ...}``)."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise ClipError(f"{path}: cannot read camera poses ({type(e).__name__}: {e})") from None
-    P = np.asarray(data["camera_poses"] if isinstance(data, dict) else data, dtype=np.float64)
-    if P.shape != (n_frames, 4, 4):
-        raise ClipError(f"{path}: camera poses must have shape ({n_frames}, 4, 4), got {P.shape}")
-    return P
+    def in_span(self, start_s: float, end_s: float, *, tol: float = 1e-6) -> Clip:
+        """The frames whose time lies in ``[start_s, end_s]``; at least 2 of them, else ValueError."""
+        sel = np.flatnonzero((self.times >= start_s - tol) & (self.times <= end_s + tol))
+        if len(sel) < 2:
+            raise ValueError(f"span [{start_s:.2f}, {end_s:.2f}] s holds {len(sel)} frame(s) of the clip "
+                             f"[{self.times[0]:.2f}, {self.times[-1]:.2f}] s; at least 2 are needed")
+        return self.select(sel)

@@ -1,72 +1,104 @@
-"""Pipeline configuration: which backend each stage uses, with what parameters, as frozen dataclasses.
+"""Pipeline configuration: which backend each stage uses with which parameters, as frozen dataclasses.
 
 Presets: ``egotraj`` (default; keyframe registration, support-plane depth calibration, refined rotations),
-``paper`` (the registration parameters the paper states) and ``release`` (what the official code ran). A YAML file
-(``--backends FILE``) overrides stages: ``{stage: {backend: NAME, params: {...}}}``; unknown stages
-or parameters are rejected at load time.
+``paper`` (the registration parameters the paper states) and ``release`` (what the official code ran). A
+YAML file or dict (``--backends FILE``) overrides parts of a preset::
+
+    depth: {backend: depth_anything, params: {model: /models/da-v2-metric-indoor-small}}
+    camera: {backend: registration, params: {preset: paper}}
+    curate: {min_seg_score: 0.4}
+    n_points: 4096
+
+Everything is checked when it is loaded: stage names, backend names, every parameter's name and type
+against the backend's signature, the curation thresholds and the top-level options; an error names the
+key and what is allowed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, replace
+import typing
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from egotraj_builders.registry import REGISTRIES
+from egotraj_builders.registry import REGISTRIES, check_value
 
 
 @dataclass(frozen=True)
 class StageConfig:
+    """One stage: a backend name from its registry and the keyword arguments of that backend."""
+
     backend: str
     params: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
-class PipelineConfig:
-    """Backends per stage plus the rotation-refinement and curation parameters (metres, fractions)."""
+class CurationConfig:
+    """Curation thresholds (paper appendix): a clip failing any of them is dropped with its reason.
 
-    segment: StageConfig = StageConfig("oracle")
+    Attributes:
+        min_seg_score: segmentation confidence below which the mask is not trusted.
+        min_track_fraction: a step needs this fraction of the first frame's tracked points, or
+        min_refine_fitness: a refinement against the first frame's object cloud accepted with this fitness.
+        min_points: tracked (or object) points with depth in the first frame.
+        min_reg_fitness: camera registration fitness at every step.
+        drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
+            cut off, so its cloud and centroid are partial).
+    """
+
+    min_seg_score: float = 0.3
+    min_track_fraction: float = 0.2
+    min_refine_fitness: float = 0.5
+    min_points: int = 12
+    min_reg_fitness: float = 0.2
+    drop_out_of_frame: bool = True
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Backends per stage (in the order they run), curation, and two shared options.
+
+    Attributes:
+        dynamic_dilate_px: dilation (pixels) of the tracked object's hull when it is masked out of the
+            camera registration and the depth calibration (what moves is not the scene).
+        n_points: points in the stored first-frame object cloud (``points``, (N, 6)).
+    """
+
+    describe: StageConfig = StageConfig("given")
+    rigidity: StageConfig = StageConfig("lexicon")
+    localize: StageConfig = StageConfig("none")
+    segment: StageConfig = StageConfig("given")
     depth: StageConfig = StageConfig("sensor")
     track: StageConfig = StageConfig("lk")
     camera: StageConfig = StageConfig("registration", {"preset": "egotraj"})
-    rigidity: StageConfig = StageConfig("lexicon")
-    motion_init: str = "kabsch"  # per-step fit: "kabsch" (3D tracks), "pnp" or "joint" (2D tracks + weak depth)
-    depth_rel_sigma: float = 0.02  # "joint": relative depth error assumed
-    depth_calibration: str = "plane"  # "plane": the depth's local scale near the object fitted to the support
-    # plane in every frame (stages/support_plane.py; a no-op where no plane holds the object), to metric scale
-    # when the camera poses are given (the plane's distance measured photometrically); "none"
-    calibration_params: dict = field(default_factory=dict)  # calibrate_to_plane keyword arguments
-    refine_max_rmse: float = 1.0  # keep a refinement only if its inlier RMSE (m) is below this
-    depth_window: int = 1  # >1: tracked points and refinement targets read a k x k NaN-aware median of depth
-    refine: bool = True  # refine each step against the first frame's object cloud (colored ICP)
-    refine_voxel: float = 0.003
-    refine_lambda: float = 0.968  # colored ICP: weight of geometry vs colour (Open3D's default 0.968)
-    refine_max_dist: float = 0.01
-    dynamic_dilate_px: int = 12  # object hull dilation when masking it out of registration
-    min_seg_score: float = 0.3
-    min_track_fraction: float = 0.2  # a step needs this fraction of the tracks, or a refinement with
-    min_refine_fitness: float = 0.5  # this fitness (half the first-frame object cloud within refine_max_dist)
-    min_points: int = 12
-    min_reg_fitness: float = 0.2
-    n_cloud_points: int = 8192
+    calibrate: StageConfig = StageConfig("plane")
+    motion: StageConfig = StageConfig("tracks")
+    curate: CurationConfig = CurationConfig()
+    dynamic_dilate_px: int = 12
+    n_points: int = 8192
 
     def stages(self) -> dict[str, StageConfig]:
-        return {s: getattr(self, s) for s in REGISTRIES if hasattr(self, s)}
+        """Stage name -> its config, in run order."""
+        return {s: getattr(self, s) for s in REGISTRIES}
 
-    def validate(self) -> PipelineConfig:
-        if self.depth_calibration not in ("none", "plane"):
-            raise ValueError(f"depth_calibration must be 'none' or 'plane', got {self.depth_calibration!r}")
+    def validate(self, where: str = "config") -> PipelineConfig:
+        """Check every stage's backend and parameters (``BackendNotFoundError`` / ``TypeError``); return self."""
         for stage, sc in self.stages().items():
             REGISTRIES[stage].check_params(sc.backend, sc.params)
+        if self.n_points < 1 or self.dynamic_dilate_px < 0:
+            raise ValueError(f"{where}: n_points must be >= 1 and dynamic_dilate_px >= 0, got "
+                             f"{self.n_points} and {self.dynamic_dilate_px}")
         return self
 
     def params_hash(self) -> str:
+        """sha256 (first 16 hex) of everything that decides a clip's result: every stage and option."""
         blob = json.dumps(asdict(self), sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
     def backend_names(self) -> dict[str, str]:
+        """Stage -> backend name (what a record's ``backends`` field holds)."""
         return {s: sc.backend for s, sc in self.stages().items()}
 
 
@@ -75,35 +107,82 @@ PRESETS = {
     "paper": PipelineConfig(camera=StageConfig("registration", {"preset": "paper"})),
     "release": PipelineConfig(camera=StageConfig("registration", {"preset": "release"})),
 }
+_OPTIONS = {f.name: f for f in fields(PipelineConfig) if f.name not in REGISTRIES and f.name != "curate"}
+
+
+def _stage(where: str, key: str, val) -> StageConfig:
+    if isinstance(val, str):  # shorthand: `depth: oracle`
+        val = {"backend": val}
+    if not isinstance(val, dict) or "backend" not in val:
+        raise ValueError(f"{where}: stage '{key}' needs {{backend: NAME, params: {{...}}}}, got {val!r:.60}")
+    extra = sorted(set(val) - {"backend", "params"})
+    if extra:
+        raise ValueError(f"{where}: stage '{key}' has unknown key(s) {extra}; allowed: backend, params")
+    params = val.get("params") or {}
+    if not isinstance(val["backend"], str) or not isinstance(params, dict):
+        raise ValueError(f"{where}: stage '{key}': backend must be a name and params a mapping")
+    return StageConfig(val["backend"], dict(params))
+
+
+def _curation(where: str, val, base: CurationConfig) -> CurationConfig:
+    if not isinstance(val, dict):
+        raise ValueError(f"{where}: 'curate' must be a mapping of thresholds, got {val!r:.60}")
+    known = typing.get_type_hints(CurationConfig)
+    for k, v in val.items():
+        if k not in known:
+            raise ValueError(f"{where}: curate has no key '{k}'; allowed: {', '.join(known)}")
+        if not check_value(v, known[k]):
+            raise ValueError(f"{where}: curate.{k} must be {known[k].__name__}, got {type(v).__name__} {v!r:.40}")
+    return replace(base, **val)
+
+
+def apply_overrides(cfg: PipelineConfig, overrides: dict, where: str = "overrides") -> PipelineConfig:
+    """``cfg`` with stages / curation / options replaced from a mapping; checked whole, then returned."""
+    if not isinstance(overrides, dict):
+        raise ValueError(f"{where}: must be a mapping of stage names to {{backend, params}}, got "
+                         f"{type(overrides).__name__}")
+    changes: dict[str, Any] = {}
+    for key, val in overrides.items():
+        if key in REGISTRIES:
+            changes[key] = _stage(where, key, val)
+        elif key == "curate":
+            changes[key] = _curation(where, val, cfg.curate)
+        elif key in _OPTIONS:
+            if not check_value(val, int):
+                raise ValueError(f"{where}: '{key}' must be an int, got {type(val).__name__} {val!r:.40}")
+            changes[key] = val
+        else:
+            raise ValueError(f"{where}: unknown key '{key}'; stages: {', '.join(REGISTRIES)}; "
+                             f"other keys: curate, {', '.join(_OPTIONS)}")
+    return replace(cfg, **changes).validate(where)
+
+
+def read_overrides(path: str | Path) -> dict:
+    """A ``--backends`` YAML file as a mapping; a one-line error naming the file on bad YAML."""
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: backends file not found") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ValueError(f"{path}: not valid YAML{at} ({getattr(e, 'problem', None) or type(e).__name__})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: must be a mapping of stage names to {{backend, params}}, got {type(data).__name__}")
+    return data
 
 
 def load_config(preset: str = "egotraj", overrides: dict | str | Path | None = None) -> PipelineConfig:
-    """A preset, with stage overrides from a dict or a YAML file; validated before returning."""
+    """A preset, with overrides from a dict or a YAML file; checked whole before returning."""
     if preset not in PRESETS:
-        raise KeyError(f"unknown preset {preset!r}; known: {sorted(PRESETS)}")
-    cfg = PRESETS[preset]
+        raise KeyError(f"unknown preset {preset!r}; known: {', '.join(sorted(PRESETS))}")
     if overrides is None:
-        return cfg.validate()
-    if not isinstance(overrides, dict):
-        import yaml
-
-        path = Path(overrides)
-        overrides = yaml.safe_load(path.read_text()) or {}
-        where = str(path)
-    else:
-        where = "overrides"
-    changes: dict[str, Any] = {}
-    for key, val in overrides.items():
-        if key in REGISTRIES and hasattr(cfg, key):
-            if not isinstance(val, dict) or "backend" not in val:
-                raise ValueError(f"{where}: stage '{key}' needs {{backend: NAME, params: {{...}}}}")
-            extra = set(val) - {"backend", "params"}
-            if extra:
-                raise ValueError(f"{where}: stage '{key}' has unknown key(s) {sorted(extra)}")
-            changes[key] = StageConfig(val["backend"], dict(val.get("params") or {}))
-        elif key in PipelineConfig.__dataclass_fields__ and key not in REGISTRIES:
-            changes[key] = val
-        else:
-            raise ValueError(f"{where}: unknown key '{key}'; stages: {sorted(REGISTRIES)}, "
-                             f"options: {sorted(set(PipelineConfig.__dataclass_fields__) - set(REGISTRIES))}")
-    return replace(cfg, **changes).validate()
+        return PRESETS[preset].validate(f"preset {preset!r}")
+    if isinstance(overrides, dict):
+        return apply_overrides(PRESETS[preset], overrides)
+    return apply_overrides(PRESETS[preset], read_overrides(overrides), str(overrides))

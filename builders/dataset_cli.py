@@ -21,7 +21,6 @@ def args_build(p: argparse.ArgumentParser) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    import yaml
     from egotraj_builders.build import BuildConfig, build
 
     if args.source == "all":
@@ -32,11 +31,13 @@ def run_build(args: argparse.Namespace) -> int:
         if not args.root:
             raise ValueError(f"egotraj build {args.source} needs --root RAW")
         roots = {args.source: args.root}
+    from egotraj_builders.config import read_overrides
+
     preset, overrides = "egotraj", None
     if args.backends in ("paper", "release", "egotraj"):
         preset = args.backends
     elif args.backends != "auto":
-        overrides = yaml.safe_load(Path(args.backends).read_text()) or {}
+        overrides = read_overrides(args.backends)
     cfg = BuildConfig(preset=preset, overrides=overrides, shard_maxcount=args.shard_size)
     summary = build(args.out, cfg=cfg, workers=args.workers, executor=args.executor, **roots)
     for split, s in summary["splits"].items():

@@ -10,6 +10,7 @@ from pathlib import Path
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
+    """The subcommand's arguments."""
     p.add_argument("clip_dir", type=Path, help="clip directory (rgb/, depth/, intrinsics.json, mask.png, meta.json)")
     p.add_argument("--out", type=Path, default=None, help="output JSON (default: CLIP_DIR/trajectory.json)")
     p.add_argument("--preset", default="egotraj", choices=("egotraj", "paper", "release"),
@@ -20,11 +21,13 @@ def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backends", type=Path, default=None, help="YAML overriding stage backends and parameters")
 
 
-def _auto_overrides(clip, args) -> dict:
-    """Backends the inputs call for: a given mask -> oracle, no depth -> Depth Anything, poses -> given."""
+def _auto_overrides(clip) -> dict:
+    """Backends the inputs call for: no mask -> GrabCut (a box) or Grounded-SAM, no depth -> Depth Anything,
+    camera poses -> given, object poses -> the motion from them.
+    """
     over: dict = {}
     if clip.mask is None:
-        if clip.meta.get("box"):
+        if clip.box is not None:
             over["segment"] = {"backend": "grabcut"}
         else:
             over["segment"] = {"backend": "grounded_sam", "params": {
@@ -33,36 +36,42 @@ def _auto_overrides(clip, args) -> dict:
         over["depth"] = {"backend": "depth_anything", "params": {"model": os.environ.get("EGOTRAJ_DEPTH_MODEL")}}
     if clip.camera_poses is not None:
         over["camera"] = {"backend": "given"}
+    if clip.object_poses is not None:
+        over.update(track={"backend": "none"}, motion={"backend": "given"}, calibrate={"backend": "none"},
+                    curate={"drop_out_of_frame": False})
     return over
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
+    """Read the clip, choose backends, extract, write the JSON (exit 4 when curation drops the clip)."""
+    from dataclasses import replace
+
     import open3d as o3d
-    from egotraj_builders.clip import read_clip
-    from egotraj_builders.config import load_config
+    from egotraj_builders.clip_dir import read_clip
+    from egotraj_builders.config import load_config, read_overrides
     from egotraj_builders.pipeline import extract
 
     o3d.utility.set_max_threads(1)  # deterministic results (threaded reductions are not)
     clip = read_clip(args.clip_dir, camera_poses=args.camera_poses)
-    over = _auto_overrides(clip, args)
+    if args.object:
+        clip = replace(clip, object_name=args.object)
+    over = _auto_overrides(clip)
     if args.backends:
-        import yaml
-
-        over.update(yaml.safe_load(args.backends.read_text()) or {})
+        over.update(read_overrides(args.backends))
     cfg = load_config(args.preset, over)
-    res = extract(clip, cfg, object_name=args.object)
+    res = extract(clip, cfg)
     out = args.out or args.clip_dir / "trajectory.json"
-    doc = res.to_json(clip.frames if clip.frames is not None else np.arange(clip.n_frames))
+    if res.dropped is not None:
+        stale = " (removed the stale output of an earlier run)" if out.exists() else ""
+        out.unlink(missing_ok=True)
+        print(f"egotraj extract: {args.clip_dir}: dropped at stage '{res.dropped.stage}': {res.dropped.reason}; "
+              f"no trajectory written{stale}", file=sys.stderr)
+        return 4
+    doc = res.to_json()
     doc.update(preset=args.preset, backends=cfg.backend_names(), params_hash=cfg.params_hash(),
                timings_s=res.timings)
-    if res.dropped is not None:
-        print(f"egotraj extract: {args.clip_dir}: dropped at stage '{res.dropped.stage}': {res.dropped.reason}",
-              file=sys.stderr)
-        if res.positions is None:
-            return 4
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, out)
     print(f"wrote {out} ({len(doc['frames'])} steps)")
-    return 0 if res.dropped is None else 4
+    return 0

@@ -71,7 +71,12 @@ class ChatClient:
             "EGOTRAJ_LLM_MODEL", "gpt-4o"), api_key=key, cache_dir=cache_dir or os.environ.get("EGOTRAJ_LLM_CACHE"))
 
     def __repr__(self) -> str:  # never show the key
+        """The client without its key."""
         return f"ChatClient(base_url={self.base_url!r}, model={self.model!r}, api_key={'***' if self._api_key else None})"
+
+    def redact(self, text: str) -> str:
+        """``text`` with the API key replaced by ``***`` (an endpoint may echo it in an error or a reply)."""
+        return text.replace(self._api_key, "***") if self._api_key else text
 
     def _post(self, body: bytes) -> dict:
         headers = {"Content-Type": "application/json"}
@@ -85,10 +90,11 @@ class ChatClient:
                     return json.loads(r.read())
             except urllib.error.HTTPError as e:
                 if e.code != 429 and e.code < 500:
-                    raise LLMError(f"chat endpoint {self.base_url} answered HTTP {e.code}: {e.read()[:200]!r}") from None
+                    body = self.redact(e.read()[:300].decode("utf-8", "replace"))
+                    raise LLMError(f"chat endpoint {self.base_url} answered HTTP {e.code}: {body[:200]!r}") from None
                 last = f"HTTP {e.code}"
             except (urllib.error.URLError, TimeoutError, ConnectionError) as e:
-                last = f"{type(e).__name__}: {getattr(e, 'reason', e)}"
+                last = self.redact(f"{type(e).__name__}: {getattr(e, 'reason', e)}")
             if attempt < self.max_retries:
                 time.sleep(self.backoff * 2**attempt)
         raise LLMError(f"chat endpoint {self.base_url} failed after {self.max_retries + 1} tries ({last})")
@@ -104,9 +110,9 @@ class ChatClient:
             return json.loads(cached.read_text())
         reply = self._post(body)
         try:
-            text = reply["choices"][0]["message"]["content"]
+            text = self.redact(str(reply["choices"][0]["message"]["content"]))
         except (KeyError, IndexError, TypeError):
-            raise LLMResponseError(f"reply has no choices[0].message.content: {str(reply)[:200]}") from None
+            raise LLMResponseError(f"reply has no choices[0].message.content: {self.redact(str(reply))[:200]}") from None
         try:
             obj = json.loads(text)
         except (json.JSONDecodeError, TypeError):
@@ -152,27 +158,35 @@ def _image_part(rgb: np.ndarray) -> dict:
     return {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64," + data}}
 
 
-def localize_action(client: ChatClient, frames, times, text: str, object_name: str | None,
-                    max_frames: int = 8) -> tuple[float, float]:
-    """The paper's second stage: start and end (seconds) from up to ``max_frames`` indexed frames."""
+def _indexed_frames(frames, header: str, max_frames: int) -> tuple[np.ndarray, list[dict]]:
+    """Up to ``max_frames`` evenly spaced frames with their index drawn on them, as message content after
+    ``header``; returns the picked frame indices too.
+    """
     pick = np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int)
-    content = [{"type": "text", "text": f"Action: {text}\nObject: {object_name or 'unknown'}"}]
+    content = [{"type": "text", "text": header}]
     content += [_image_part(draw_index(frames[i], k)) for k, i in enumerate(pick)]
-    obj = client.chat_json([{"role": "system", "content": LOCALIZE_PROMPT}, {"role": "user", "content": content}])
+    return pick, content
+
+
+def _span(obj: dict, pick: np.ndarray, times) -> tuple[float, float]:
+    """The reply's ``start`` / ``end`` frame numbers (indices into ``pick``) as seconds."""
     start, end = int(_require(obj, "start", int)), int(_require(obj, "end", int))
     if not 0 <= start <= end < len(pick):
         raise LLMResponseError(f"reply start/end must satisfy 0 <= start <= end < {len(pick)}, got {start}, {end}")
     return float(times[pick[start]]), float(times[pick[end]])
 
 
+def localize_action(client: ChatClient, frames, times, text: str, object_name: str | None,
+                    max_frames: int = 8) -> tuple[float, float]:
+    """The paper's second stage: start and end (seconds) from up to ``max_frames`` indexed frames."""
+    pick, content = _indexed_frames(frames, f"Action: {text}\nObject: {object_name or 'unknown'}", max_frames)
+    obj = client.chat_json([{"role": "system", "content": LOCALIZE_PROMPT}, {"role": "user", "content": content}])
+    return _span(obj, pick, times)
+
+
 def describe_hot3d(client: ChatClient, frames, times, object_name: str, max_frames: int = 8):
     """HOT3D has no descriptions: ask for one about ``object_name``, with its start and end (seconds)."""
-    pick = np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int)
-    content = [{"type": "text", "text": f"Object: {object_name}"}]
-    content += [_image_part(draw_index(frames[i], k)) for k, i in enumerate(pick)]
+    pick, content = _indexed_frames(frames, f"Object: {object_name}", max_frames)
     obj = client.chat_json([{"role": "system", "content": HOT3D_PROMPT}, {"role": "user", "content": content}])
     desc = str(_require(obj, "description", str))
-    start, end = int(_require(obj, "start", int)), int(_require(obj, "end", int))
-    if not 0 <= start <= end < len(pick):
-        raise LLMResponseError(f"reply start/end must satisfy 0 <= start <= end < {len(pick)}, got {start}, {end}")
-    return desc, float(times[pick[start]]), float(times[pick[end]])
+    return (desc, *_span(obj, pick, times))

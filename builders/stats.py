@@ -1,5 +1,6 @@
 """Dataset statistics: ``stats.json`` (per-dimension, the tokenizer's bounds come from it),
-``manifest.json`` (sha256 per shard), the paper's Tab. 1 and Tab. 6, and the appendix plots."""
+``manifest.json`` (sha256 per shard), the paper's Tab. 1 and Tab. 6, and the appendix plots.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from egotraj_data.geometry import convert_rotation
+from egotraj_data.geometry import pose_6d
 from egotraj_data.records import from_sample
-from egotraj_data.shards import iter_samples, sha256_file
+from egotraj_data.shards import iter_samples
 
 QUANTILES = (0.01, 0.05, 0.5, 0.95, 0.99)
 TRAJ_DIMS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -41,7 +42,7 @@ def compute_stats(records: list[dict]) -> dict:
         rs = [r for r in records if r["split"] == split]
         pos = np.concatenate([r["positions"] for r in rs]).astype(np.float64)
         rv = np.concatenate([r["rotvecs"] for r in rs]).astype(np.float64)
-        six = np.concatenate([pos, convert_rotation(rv, "rotvec", "rpy")], 1)
+        six = pose_6d(pos, rv)
         stats["splits"][split] = {"positions": _dim_stats(pos), "rotvecs": _dim_stats(rv),
                                   "pose6d_rpy": {"dims": list(TRAJ_DIMS), **_dim_stats(six)},
                                   "length": _dim_stats(np.array([[len(r["positions"])] for r in rs], float))}
@@ -55,14 +56,6 @@ def write_stats(root: Path) -> dict:
     stats["sources"] = {"synthetic_sidecar": any("oracle" in b for b in stats.get("backends", []))}
     _write_json(root / "stats.json", stats)
     return stats
-
-
-def write_manifest(root: Path) -> dict:
-    files = {p.relative_to(root).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
-             for p in sorted((root / "data").glob("*.tar"))}
-    man = {"format": "egotraj-manifest", "version": 1, "files": files}
-    _write_json(root / "manifest.json", man)
-    return man
 
 
 def _write_json(path: Path, obj) -> None:
@@ -126,8 +119,7 @@ def plot(records: list[dict], out_dir: Path) -> list[Path]:
     fig, axes = plt.subplots(2, 3, figsize=(10, 5.5))
     for s in splits:
         rs = [r for r in records if r["split"] == s]
-        var = np.array([np.ptp(np.c_[r["positions"], convert_rotation(r["rotvecs"].astype(float), "rotvec", "rpy")],
-                               axis=0) for r in rs])
+        var = np.array([np.ptp(pose_6d(r["positions"], r["rotvecs"]), axis=0) for r in rs])
         for k, ax in enumerate(axes.ravel()):
             ax.hist(var[:, k], bins=25, alpha=0.6, label=s, density=True)
             ax.set_title(f"range of {TRAJ_DIMS[k]}" + (" (m)" if k < 3 else " (rad)"))

@@ -20,7 +20,8 @@ from egotraj_data.errors import EgoTrajError
 @dataclass(frozen=True)
 class Command:
     """A subcommand: ``target`` is ``"module:function"`` of a function ``(args) -> int``; ``add_args``
-    is ``"module:function"`` that fills the subparser (kept light: it must not import heavy deps)."""
+    is ``"module:function"`` that fills the subparser (kept light: it must not import heavy deps).
+    """
 
     name: str
     help: str

@@ -68,6 +68,36 @@ def convert_rotation(a: np.ndarray, src: str, dst: str) -> np.ndarray:
     return _out(r, lead, dst)
 
 
+def pose_6d(positions: np.ndarray, rotvecs: np.ndarray, rotation: str = "rpy") -> np.ndarray:
+    """(..., 3) positions (m) and rotation vectors -> (..., 6) ``[x, y, z, r0, r1, r2]``.
+
+    Convention:
+        ``rotation`` is the form of columns 3:6: ``"rpy"`` (extrinsic x-y-z, the paper's tokenised form)
+        or ``"rotvec"`` (the official release's).
+
+    Example:
+        >>> pose_6d(np.zeros((1, 3)), np.array([[0.0, 0.0, 0.5]])).round(3).tolist()
+        [[0.0, 0.0, 0.0, 0.0, 0.0, 0.5]]
+    """
+    if rotation not in ("rpy", "rotvec"):
+        raise ConventionError(f"rotation must be 'rpy' or 'rotvec', got {rotation!r}")
+    rot = np.asarray(rotvecs, dtype=np.float64)
+    if rotation == "rpy":
+        rot = convert_rotation(rot, "rotvec", "rpy")
+    return np.concatenate([np.asarray(positions, dtype=np.float64), rot], axis=-1)
+
+
+def split_pose_6d(traj: np.ndarray, rotation: str = "rpy") -> tuple[np.ndarray, np.ndarray]:
+    """(..., 6) poses as :func:`pose_6d` writes them -> ``(positions, rotvecs)``."""
+    if rotation not in ("rpy", "rotvec"):
+        raise ConventionError(f"rotation must be 'rpy' or 'rotvec', got {rotation!r}")
+    t = _check_last(traj, (6,), "traj")
+    rot = t[..., 3:6]
+    if rotation == "rpy":
+        rot = convert_rotation(rot, "rpy", "rotvec")
+    return t[..., :3].copy(), rot
+
+
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """(..., 3) rotation vectors (radians) -> (..., 3, 3) matrices."""
     return convert_rotation(rotvec, "rotvec", "matrix")
@@ -165,6 +195,41 @@ def se3_compose(*Ts: np.ndarray) -> np.ndarray:
     out = _check_last(Ts[0], (4, 4), "T")
     for T in Ts[1:]:
         out = out @ _check_last(T, (4, 4), "T")
+    return out
+
+
+def se3_problems(T: np.ndarray, *, rot_tol: float = 1e-3, max_translation: float | None = None) -> list[str]:
+    """What keeps (N, 4, 4) matrices from being rigid transforms; an empty list when they are.
+
+    Checks: finite entries, bottom row ``[0, 0, 0, 1]`` (to 1e-6), rotation blocks orthonormal with
+    determinant +1 (``|R Rᵀ - I| <= rot_tol``: a scale or shear fails), and, if given, translations of at
+    most ``max_translation`` (metres). Each message names the first offending index.
+
+    Example:
+        >>> se3_problems(np.eye(4)[None] * 2)
+        ['pose 0: bottom row must be [0, 0, 0, 1], got [0.0, 0.0, 0.0, 2.0]']
+    """
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        return [f"must have shape (N, 4, 4), got {T.shape}"]
+    out: list[str] = []
+    finite = np.isfinite(T).all(axis=(1, 2))
+    if not finite.all():
+        return [f"pose {int(np.flatnonzero(~finite)[0])}: has non-finite entries"]
+    bad = np.flatnonzero(np.abs(T[:, 3] - [0, 0, 0, 1]).max(axis=1) > 1e-6)
+    if bad.size:
+        out.append(f"pose {int(bad[0])}: bottom row must be [0, 0, 0, 1], got {T[bad[0], 3].tolist()}")
+    R = T[:, :3, :3]
+    err = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max(axis=(1, 2))
+    bad = np.flatnonzero((err > rot_tol) | (np.linalg.det(R) < 0))
+    if bad.size:
+        out.append(f"pose {int(bad[0])}: rotation block is not a rotation (|R Rᵀ - I| = {err[bad[0]]:.3g}, "
+                   f"det {np.linalg.det(R[bad[0]]):.3g}; a scale or shear?)")
+    if max_translation is not None:
+        dist = np.linalg.norm(T[:, :3, 3], axis=1)
+        bad = np.flatnonzero(dist > max_translation)
+        if bad.size:
+            out.append(f"pose {int(bad[0])}: translation {dist[bad[0]]:.3g} m exceeds {max_translation:g} m")
     return out
 
 

@@ -21,7 +21,7 @@ _NPY_DTYPES = {f.name: np.dtype(f.dtype) for f in _ARRAY_FIELDS}
 
 
 def _py(v: Any) -> Any:
-    """numpy scalars -> Python scalars for JSON."""
+    """Numpy scalars -> Python scalars for JSON."""
     return v.item() if isinstance(v, np.generic) else v
 
 

@@ -297,12 +297,10 @@ def _check_semantics(rec: Mapping[str, Any]) -> list[tuple[str, str]]:
             out.append(("quaternions", f"disagrees with rotvecs by up to {np.degrees(gap):.3f} deg"))
     P = rec.get("camera_poses")
     if P is not None and np.asarray(P).ndim == 3 and len(P) and np.asarray(P).shape[1:] == (4, 4):
+        from egotraj_data.geometry import se3_problems
+
         P = np.asarray(P, dtype=np.float64)
-        if np.abs(P[:, 3] - [0, 0, 0, 1]).max() > 1e-6:
-            out.append(("camera_poses", "last row must be [0, 0, 0, 1]"))
-        R = P[:, :3, :3]
-        if np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() > 1e-3:
-            out.append(("camera_poses", "rotation blocks are not orthonormal"))
+        out.extend(("camera_poses", m) for m in se3_problems(P, rot_tol=1e-3))
         if np.abs(P[0] - np.eye(4)).max() > 1e-4:
             out.append(("camera_poses", "must be the identity at t=0 (T_first_from_first)"))
     text = rec.get("action_normalized")

@@ -77,3 +77,21 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
         while block := f.read(chunk):
             h.update(block)
     return h.hexdigest()
+
+
+MANIFEST = "manifest.json"
+
+
+def write_manifest(root: str | os.PathLike) -> dict:
+    """Write ``root/manifest.json``: the sha256 and size of every ``data/*.tar`` (atomically); return it."""
+    import json
+    from pathlib import Path
+
+    root = Path(root)
+    files = {p.relative_to(root).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
+             for p in sorted((root / "data").glob("*.tar"))}
+    man = {"format": "egotraj-manifest", "version": 1, "files": files}
+    tmp = root / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(man, indent=1, sort_keys=True))
+    os.replace(tmp, root / MANIFEST)
+    return man

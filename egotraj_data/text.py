@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import gzip
 import re
 from collections.abc import Callable
+from functools import lru_cache
+from importlib.resources import files
 
 _SUBJECT_PREFIX = re.compile(r"^\s*(?:#\s*)?C\s+(?:C\s+)?", flags=re.IGNORECASE)
 
@@ -33,38 +36,56 @@ _PHRASAL = {("pick", "up"), ("put", "down"), ("set", "down"), ("turn", "over"), 
             ("lift", "up"), ("pull", "out"), ("pull", "up"), ("pull", "off"), ("throw", "away"), ("wipe", "down"),
             ("screw", "on"), ("screw", "off"), ("tear", "off"), ("cut", "off"), ("move", "away"), ("push", "away"),
             ("push", "back"), ("pour", "out"), ("hold", "up"), ("shake", "off"), ("give", "back"), ("bring", "back")}
-_IRREGULAR = {"puts": "put", "sets": "set", "cuts": "cut", "holds": "hold", "takes": "take", "gives": "give",
-              "brings": "bring", "throws": "throw", "shakes": "shake", "places": "place", "moves": "move",
-              "removes": "remove", "rotates": "rotate", "closes": "close", "uses": "use", "raises": "raise",
-              "tilts": "tilt", "slides": "slide", "wipes": "wipe", "squeezes": "squeeze", "does": "do",
-              "goes": "go", "has": "have", "is": "be", "washes": "wash", "pushes": "push", "touches": "touch",
-              "stirs": "stir", "pours": "pour", "opens": "open", "drags": "drag", "flips": "flip", "grabs": "grab",
-              "picks": "pick", "lifts": "lift", "shifts": "shift", "turns": "turn", "folds": "fold",
-              "hands": "hand", "pulls": "pull", "dips": "dip", "mixes": "mix", "fixes": "fix", "catches": "catch",
-              "reaches": "reach", "dries": "dry", "tries": "try", "carries": "carry", "applies": "apply"}
+_RULES = (("s", ""), ("ies", "y"), ("es", "e"), ("es", ""), ("ed", "e"), ("ed", ""), ("ing", "e"), ("ing", ""))
 
 
-def lemma_3sg(word: str) -> str:
-    """Lemma of a third-person-singular verb by rule ("places" -> "place", "carries" -> "carry")."""
+@lru_cache(maxsize=1)
+def _wordnet_verbs() -> tuple[frozenset[str], dict[str, tuple[str, ...]]]:
+    """WordNet 3.0's single-word verb lemmas and verb exception list (shipped with the package)."""
+    lemmas, exceptions = set(), {}
+    with gzip.open(files("egotraj_data").joinpath("data/wordnet_verbs.txt.gz").open("rb"), "rt") as f:
+        for line in f:
+            kind, _, rest = line.rstrip("\n").partition(" ")
+            if kind == "L":
+                lemmas.add(rest)
+            elif kind == "E":
+                form, *lemma = rest.split()
+                exceptions[form] = tuple(lemma)
+    return frozenset(lemmas), exceptions
+
+
+def is_verb(word: str) -> bool:
+    """Whether ``word`` (a lemma) is a verb in WordNet 3.0."""
+    return word.lower() in _wordnet_verbs()[0]
+
+
+def verb_lemma(word: str) -> str:
+    """Verb lemma of an inflected form, as WordNet's ``morphy`` finds it ("places" -> "place", "focuses" ->
+    "focus", "unties" -> "untie", "has" -> "have"); the dataset's ``verb`` and the caption metrics both use it.
+
+    The exception list first, then the detachment rules (``-s``, ``-ies``, ``-es``, ``-ed``, ``-ing``), keeping
+    the first candidate that is a WordNet verb; a word WordNet does not know loses a plain ``-s``.
+
+    Example:
+        >>> [verb_lemma(w) for w in ("picks", "focuses", "unties", "carries", "sets")]
+        ['pick', 'focus', 'untie', 'carry', 'set']
+    """
     w = word.lower()
-    if w in _IRREGULAR:
-        return _IRREGULAR[w]
-    if w.endswith("ies") and len(w) > 4:
-        return w[:-3] + "y"
-    if w.endswith(("sses", "shes", "ches", "xes", "zzes")):
-        return w[:-2]
-    if w.endswith("s") and not w.endswith("ss") and len(w) > 2:
-        return w[:-1]
-    return w
+    lemmas, exceptions = _wordnet_verbs()
+    candidates = [w, *exceptions.get(w, ())] if w in exceptions else [w] + [
+        w[: -len(old)] + new for old, new in _RULES if w.endswith(old) and len(w) > len(old)]
+    for c in candidates:
+        if c in lemmas:
+            return c
+    return w[:-1] if w.endswith("s") and not w.endswith("ss") and len(w) > 2 else w
 
 
-def extract_verb(text: str, lemmatize: Callable[[str], str] = lemma_3sg) -> str:
+def extract_verb(text: str, lemmatize: Callable[[str], str] = verb_lemma) -> str:
     """Main verb lemma of an Ego-Exo4D description, phrasal particle kept.
 
     The verb is the first word after the subject marker; a following particle joins it when the pair
     is a known phrasal verb, or when the particle follows the object ("picks the cup up").
-    ``lemmatize`` maps the verb's surface form to its lemma: the rule table here by default, WordNet's
-    ``morphy`` in ``egotraj_models.caption_metrics`` (which the caption metrics use).
+    ``lemmatize`` maps the verb's surface form to its lemma (:func:`verb_lemma`, WordNet's, by default).
 
     Example:
         >>> extract_verb("C picks up the mug from the table.")

@@ -156,14 +156,21 @@ class TrajectoryVLM:
 
     def on_device(self, batch: dict) -> dict:
         """The batch's tensors moved to the model's device (the Trainer moves the model to the GPU; generation
-        in a validation callback gets CPU tensors from :meth:`collate`)."""
+        in a validation callback gets CPU tensors from :meth:`collate`).
+        """
         device = next(self.model.parameters()).device
         return {k: v.to(device) for k, v in batch.items()}
 
     # -------------------------------------------------------------------------------- generation
     def generate(self, records: list[dict], *, do_sample: bool = False, top_p: float = 0.9,
-                 num_samples: int = 1, max_steps: int | None = None, seed: int | None = None) -> list[list[ParsedTrajectory]]:
-        """Trajectories for each record (``num_samples`` each): greedy, or nucleus sampling with ``top_p``."""
+                 num_samples: int = 1, max_steps: int | None = None, seed: int | None = None,
+                 constrained: bool = True) -> list[list[ParsedTrajectory]]:
+        """Trajectories for each record (``num_samples`` each): greedy, or nucleus sampling with ``top_p``.
+
+        ``constrained`` restricts every step to what the trajectory grammar allows (begin, whole steps of 6
+        bins, end, EOS), so every output parses; ``False`` lets the model write anything and counts what does
+        not parse (``ParsedTrajectory.ok``).
+        """
         import torch
 
         if seed is not None:
@@ -175,6 +182,9 @@ class TrajectoryVLM:
                "pad_token_id": self.tokenizer.pad_token_id, "eos_token_id": self.tokenizer.eos_token_id}
         if do_sample:
             gen["top_p"] = top_p
+        if constrained:
+            start, eos = batch["input_ids"].shape[1], self.tokenizer.eos_token_id
+            gen["prefix_allowed_tokens_fn"] = lambda _, ids: self.traj.allowed_next(ids[start:].tolist(), steps, eos)
         self.model.eval()
         with torch.no_grad():
             out = self.model.generate(**batch, **gen)

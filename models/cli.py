@@ -65,15 +65,15 @@ def args_eval(p: argparse.ArgumentParser) -> None:
 
 
 def ground_truth(records: list[dict], max_steps: int) -> list[np.ndarray]:
-    from egotraj_data.geometry import convert_rotation
+    """(T, 6) ``[x, y, z, roll, pitch, yaw]`` of each record's first ``max_steps`` steps."""
+    from egotraj_data.geometry import pose_6d
 
-    return [np.concatenate([r["positions"][:max_steps], convert_rotation(r["rotvecs"][:max_steps].astype(float),
-                                                                         "rotvec", "rpy")], 1) for r in records]
+    return [pose_6d(r["positions"][:max_steps], r["rotvecs"][:max_steps]) for r in records]
 
 
 def model_predictions(model_dir: Path, records: list[dict], *, samples: int, top_p: float, max_steps: int):
     """(greedy predictions, sampled predictions per record) as (T, 6) [x, y, z, roll, pitch, yaw] or None."""
-    from egotraj_data.geometry import convert_rotation
+    from egotraj_data.geometry import pose_6d
 
     if (model_dir / "seq2seq_config.json").exists():
         from egotraj_models.seq2seq_train import Seq2SeqRunner
@@ -89,8 +89,7 @@ def model_predictions(model_dir: Path, records: list[dict], *, samples: int, top
     def to_rpy(p):
         if not p.ok:
             return None
-        pos, rv = vlm.traj.from_6d(p.trajectory)
-        return np.concatenate([pos, convert_rotation(rv, "rotvec", "rpy")], 1)
+        return pose_6d(*vlm.traj.from_6d(p.trajectory))
 
     greedy = [to_rpy(g[0]) for g in vlm.generate(records, max_steps=max_steps)]
     sampled = ([[to_rpy(s) for s in g] for g in vlm.generate(records, do_sample=True, top_p=top_p, num_samples=samples,

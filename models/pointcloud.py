@@ -122,7 +122,8 @@ class PointCloudLM(nn.Module):
     @classmethod
     def from_lm(cls, path: str, **settings) -> tuple[PointCloudLM, object]:
         """A fresh point LM over a causal LM checkpoint (``facebook/opt-1.3b``, a local path, ...) and its
-        tokenizer with ``<point_patch>`` added."""
+        tokenizer with ``<point_patch>`` added.
+        """
         from transformers import AutoModelForCausalLM, AutoTokenizer
 
         tok = AutoTokenizer.from_pretrained(path)

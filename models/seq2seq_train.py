@@ -60,7 +60,7 @@ class Seq2SeqRunner:
         """Per record, a list of ``samples`` (T, 6) predictions [x, y, z, roll, pitch, yaw]."""
         import torch
 
-        from egotraj_data.geometry import convert_rotation
+        from egotraj_data.geometry import pose_6d
 
         b = self.collate(self.items(records))
         g = torch.Generator().manual_seed(seed)
@@ -75,8 +75,7 @@ class Seq2SeqRunner:
             T = min(len(r["positions"]), self.cfg.max_steps)
             preds = []
             for f in outs:
-                pos, rv = features_to_pose(f[k, :T], self.cfg)
-                preds.append(np.concatenate([pos, convert_rotation(rv, "rotvec", "rpy")], 1))
+                preds.append(pose_6d(*features_to_pose(f[k, :T], self.cfg)))
             res.append(preds)
         return res
 
@@ -103,27 +102,20 @@ class Seq2SeqRunner:
 
 
 def train_seq2seq(recipe, train_records, val_records, out: Path) -> Path:
-    from egotraj_models.train import _ListDataset, _trainer
-    from transformers import TrainerCallback
+    """Train the baseline on the Trainer; keep the checkpoint with the best validation ADE (greedy)."""
+    from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
 
     from egotraj_data import metrics
 
     runner = Seq2SeqRunner.new(train_records, recipe.max_steps_traj)
     items = runner.items(train_records)
-    best = {"ade": float("inf")}
 
-    class BestADE(TrainerCallback):  # checkpoint selection by validation ADE
-        def on_epoch_end(self, args, state, control, **kw):
-            preds = [p[0] for p in runner.predict(val_records)]
-            gts = [r["positions"][: recipe.max_steps_traj] for r in val_records]
-            ade = metrics.ade(preds, gts)
-            if ade < best["ade"]:
-                best.update(ade=ade, epoch=state.epoch)
-                runner.save(out)
-            runner.model.train()
+    def val_ade() -> float:
+        preds = [p[0] for p in runner.predict(val_records)]
+        return metrics.ade(preds, [r["positions"][: recipe.max_steps_traj] for r in val_records])
 
-    groups = [{"params": [p for p in runner.model.parameters()], "lr": recipe.lr_other,
-               "weight_decay": recipe.weight_decay}]
-    _trainer(runner.model, recipe, _ListDataset(items), Seq2SeqRunner.collate, groups, [BestADE()]).train()
-    (out / "best.json").write_text(json.dumps({"val_ade": best["ade"], "epoch": best.get("epoch")}))
+    best = keep_best(val_ade, lambda: runner.save(out), out, "val_ade")
+    groups = param_groups(runner.model, lambda name: False, recipe.lr_llm, recipe.lr_other, recipe.weight_decay)
+    _trainer(runner.model, recipe, _ListDataset(items), Seq2SeqRunner.collate, groups, [best]).train()
+    best.write()
     return out

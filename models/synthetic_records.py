@@ -1,5 +1,6 @@
 """Trajectory records straight from the synthetic world's motions (ground truth, first frame rendered small),
-for model benchmarks and tests that need hundreds of samples without running extraction."""
+for model benchmarks and tests that need hundreds of samples without running extraction.
+"""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import numpy as np
 def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "train", n_points: int = 512) -> list[dict]:
     """``n`` records with ``positions``, ``rotvecs`` (first-frame camera, relative to t=0), the first frame,
     the object's first-frame cloud ``points`` ((n_points, 6): xyz metres + rgb), intrinsics and the
-    description; 20 fps over each action's span."""
-    from egotraj_builders.pipeline import _sample_cloud
-    from egotraj_builders.stages.poses import trajectory_from_poses
+    description; 20 fps over each action's span.
+    """
+    from egotraj_builders.pipeline import sample_cloud
+    from egotraj_builders.synthetic.truth import trajectory as trajectory_from_poses
     from egotraj_builders.synthetic.world import TakeConfig, sample_take
 
     from egotraj_data.geometry import backproject_depth, transform_points
@@ -43,7 +45,7 @@ def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "tr
                     "action_normalized": normalize_description(a.text), "verb": extract_verb(a.text),
                     "object_name": a.object_name, "positions": gt["positions"].astype(np.float32),
                     "rotvecs": gt["rotvecs"].astype(np.float32), "image": frame.rgb,
-                    "points": _sample_cloud(pts[sel], frame.rgb[sel] / 255.0, n_points),
+                    "points": sample_cloud(pts[sel], frame.rgb[sel] / 255.0, n_points),
                     "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "width": size, "height": size,
                     "motion": a.verb})
     return out

@@ -8,7 +8,8 @@ SPECIAL = ["<pad>", "<unk>", "<s>", "</s>", "<image>", "<|vision_start|>", "<|vi
 
 def tiny_text_tokenizer(corpus: list[str] | None = None, vocab_size: int = 320):
     """A byte-level BPE (``vocab_size`` tokens) trained offline with `tokenizers` on ``corpus`` (default: a
-    few trajectory prompts), with the VLM special tokens."""
+    few trajectory prompts), with the VLM special tokens.
+    """
     import tokenizers
     from tokenizers import decoders, models, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
@@ -27,7 +28,8 @@ def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int =
              vision_hidden: int = 32):
     """A tiny randomly initialised BLIP-2 / LLaVA / Qwen2-VL model and its image processor (CPU; at the
     defaults, < 0.2 M parameters). ``hidden`` and ``layers`` size the language model; ``image_size`` and
-    ``vision_hidden`` the BLIP-2 / LLaVA vision tower (patch 8)."""
+    ``vision_hidden`` the BLIP-2 / LLaVA vision tower (patch 8).
+    """
     import torch
 
     torch.manual_seed(seed)

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from egotraj_data.conventions import RotationRepr
-from egotraj_data.geometry import convert_rotation
+from egotraj_data.geometry import pose_6d, split_pose_6d
 
 DIM_NAMES = ("x", "y", "z", "r0", "r1", "r2")
 FORMAT = "egotraj-trajectory-tokenizer"
@@ -172,18 +172,11 @@ class TrajectoryTokenizer:
     # ------------------------------------------------------------------------------ pose <-> 6-D
     def to_6d(self, positions: np.ndarray, rotvecs: np.ndarray) -> np.ndarray:
         """(T, 3) positions (m) and rotation vectors -> (T, 6) in this tokenizer's rotation form."""
-        rot = np.asarray(rotvecs, dtype=np.float64)
-        if self.rotation == "rpy":
-            rot = convert_rotation(rot, "rotvec", "rpy")
-        return np.concatenate([np.asarray(positions, dtype=np.float64), rot], axis=-1)
+        return pose_6d(positions, rotvecs, self.rotation)
 
     def from_6d(self, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(T, 6) -> ``(positions, rotvecs)``."""
-        t = np.asarray(traj, dtype=np.float64)
-        rot = t[..., 3:6]
-        if self.rotation == "rpy":
-            rot = convert_rotation(rot, "rpy", "rotvec")
-        return t[..., :3].copy(), rot
+        return split_pose_6d(traj, self.rotation)
 
     # ------------------------------------------------------------------------------- vocabulary
     @property
@@ -242,6 +235,31 @@ class TrajectoryTokenizer:
         if with_special:
             out.append(self._special_ids["end"])
         return out
+
+    def allowed_next(self, generated, max_steps: int, eos_id: int) -> list[int]:
+        """The ids the grammar ``<traj_begin> (6 bins [sep])^T <traj_end> EOS`` allows after ``generated``.
+
+        ``1 <= T <= max_steps``; after EOS only EOS (padding). Used to constrain generation so that every
+        output parses (``prefix_allowed_tokens_fn`` in transformers' ``generate``).
+        """
+        self._need_vocab()
+        b, e, s = self._special_ids["begin"], self._special_ids["end"], self._special_ids["sep"]
+        seq = [int(i) for i in generated]
+        if not seq:
+            return [b]
+        if seq[-1] in (e, eos_id):
+            return [eos_id]
+        n = sum(1 for t in seq[1:] if t != s)  # bin tokens so far
+        bins = self._vocab_ids.tolist()
+        if n % 6:
+            return bins
+        steps = n // 6
+        if steps == 0:
+            return bins
+        more = steps < max_steps
+        if self.use_sep and more and seq[-1] != s:
+            return [e, s]
+        return ([e] if seq[-1] != s else []) + (bins if more else [])
 
     def parse(self, ids, *, require_end: bool = True) -> ParsedTrajectory:
         """Generated LLM ids -> trajectory. Malformed output is reported, not guessed at.

@@ -67,16 +67,47 @@ def trajectory_records(data: str, split: str, *, fraction: float = 1.0, seed: in
     return recs
 
 
-def param_groups(model, llm_prefixes: tuple[str, ...], lr_llm: float, lr_other: float, weight_decay: float):
-    """Two AdamW groups: the language model's parameters at ``lr_llm``, everything else at ``lr_other``."""
+def param_groups(model, is_llm, lr_llm: float, lr_other: float, weight_decay: float) -> list[dict]:
+    """Two AdamW groups of the trainable parameters: those ``is_llm(name)`` selects at ``lr_llm``, the rest at
+    ``lr_other`` (the paper: 2e-5 for the language model, 2e-4 for everything else); empty groups are left out.
+    """
     llm, other = [], []
     for name, p in model.named_parameters():
         if p.requires_grad:
-            (llm if name.startswith(llm_prefixes) else other).append(p)
-    groups = [g for g in ({"params": llm, "lr": lr_llm}, {"params": other, "lr": lr_other}) if g["params"]]
-    for g in groups:
-        g["weight_decay"] = weight_decay
-    return groups
+            (llm if is_llm(name) else other).append(p)
+    return [{"params": ps, "lr": lr, "weight_decay": weight_decay}
+            for ps, lr in ((llm, lr_llm), (other, lr_other)) if ps]
+
+
+def keep_best(score, save, out: Path, name: str, *, higher_is_better: bool = False):
+    """A ``TrainerCallback`` that scores the model after every epoch and saves it when it is the best so far.
+
+    ``score()`` returns the validation figure (``name`` in ``best.json``); ``save()`` writes the checkpoint into
+    ``out``. The first epoch always saves, so a model directory exists even if no score is finite. Call the
+    callback's ``write()`` after training to record ``best.json``.
+    """
+    from transformers import TrainerCallback
+
+    sign = -1.0 if higher_is_better else 1.0
+
+    class KeepBest(TrainerCallback):
+        def __init__(self):
+            self.best = {"loss": float("inf"), "epoch": None}
+
+        def on_epoch_end(self, args, state, control, model=None, **kw):
+            value = sign * float(score())
+            if (np.isfinite(value) and value < self.best["loss"]) or self.best["epoch"] is None:
+                self.best.update(loss=value if np.isfinite(value) else float("inf"), epoch=state.epoch)
+                save()
+            if model is not None:
+                model.train()
+
+        def write(self) -> dict:
+            doc = {name: sign * self.best["loss"], "epoch": self.best["epoch"]}
+            (out / "best.json").write_text(json.dumps(doc))
+            return doc
+
+    return KeepBest()
 
 
 def _trainer(model, recipe: Recipe, train_ds, collate, groups, callbacks=()):

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 LLM_MARKERS = ("language_model", "lm_head")  # + PointCloudLM's "lm." prefix
 VISION_MARKERS = ("vision_model", "vision_tower", "visual", "vision_encoder")
 
@@ -14,7 +12,8 @@ VISION_MARKERS = ("vision_model", "vision_tower", "visual", "vision_encoder")
 def load_vlm(path: str, *, points: bool = False):
     """Model, tokenizer and image processor (``None`` for point-cloud models) from a local path or Hub id
     (the user supplies the weights). ``points``: build a :class:`PointCloudLM` over the causal LM at ``path``;
-    a directory holding ``point_lm.json`` is always loaded as one."""
+    a directory holding ``point_lm.json`` is always loaded as one.
+    """
     from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
 
     if (Path(path) / "point_lm.json").exists():
@@ -55,7 +54,8 @@ def make_adapter(model, tok, improc, traj, *, task: str = "trajectory", max_step
 
 def load_trained(path: str | Path, **overrides):
     """A fine-tuned model directory written by :func:`train_vlm` -> a ready adapter (``overrides``: e.g.
-    ``with_trajectory=False`` to evaluate a captioner without the trajectory in its prompt)."""
+    ``with_trajectory=False`` to evaluate a captioner without the trajectory in its prompt).
+    """
     from egotraj_models.tokenizer import TrajectoryTokenizer
 
     meta_file = Path(path) / "egotraj_vlm.json"
@@ -68,11 +68,9 @@ def load_trained(path: str | Path, **overrides):
 
 
 def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
+    """Fine-tune per the recipe (paper's optimisation); keep the best-validation checkpoint in ``out``."""
     from egotraj_models.tokenizer import TrajectoryTokenizer
-    from egotraj_models.train import _ListDataset, _trainer
-    from transformers import TrainerCallback
-
-    from egotraj_data import metrics
+    from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
 
     model, tok, improc = load_vlm(recipe.model, points=recipe.visual == "points")
     traj = TrajectoryTokenizer(recipe.n_bins, rotation=recipe.rotation)
@@ -90,42 +88,32 @@ def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
         from peft import LoraConfig, get_peft_model
 
         model = vlm.model = get_peft_model(model, LoraConfig(**recipe.lora))
-    llm, other = [], []
-    for name, p in model.named_parameters():
-        if p.requires_grad:
-            (llm if any(m in name for m in LLM_MARKERS) or name.startswith("lm.") else other).append(p)
-    groups = [g for g in ({"params": llm, "lr": recipe.lr_llm, "weight_decay": recipe.weight_decay},
-                          {"params": other, "lr": recipe.lr_other, "weight_decay": recipe.weight_decay}) if g["params"]]
+    groups = param_groups(model, lambda n: any(m in n for m in LLM_MARKERS) or n.startswith("lm."), recipe.lr_llm,
+                          recipe.lr_other, recipe.weight_decay)
     (out / "egotraj_vlm.json").write_text(json.dumps(meta))
-    if recipe.task == "caption":  # checkpoint selection by validation Sim_v (the paper's verb metric)
+    score, name = _validation_score(vlm, recipe, val_records)
+    best = keep_best(score, lambda: save_vlm(vlm, out), out, name, higher_is_better=recipe.task == "caption")
+    _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [best]).train()
+    best.write()
+    return out
+
+
+def _validation_score(vlm, recipe, val_records):
+    """Checkpoint selection: validation Sim_v (the paper's verb metric) for captioning, greedy ADE otherwise."""
+    from egotraj_data import metrics
+
+    if recipe.task == "caption":
         from egotraj_models.caption import reference
         from egotraj_models.caption_metrics import GloVe, sim_v
 
-        glove, name = GloVe(recipe.extra.get("glove")), "val_sim_v"
+        glove = GloVe(recipe.extra.get("glove"))
+        return (lambda: sim_v(vlm.captions(val_records), [reference(r) for r in val_records], glove)["score"],
+                "val_sim_v")
 
-        def loss() -> float:
-            return -sim_v(vlm.captions(val_records), [reference(r) for r in val_records], glove)["score"]
-    else:  # by validation ADE (greedy decoding)
-        name = "val_ade"
+    def ade() -> float:
+        gens = vlm.generate(val_records)
+        preds = [g[0].trajectory if g[0].ok else None for g in gens]
+        gts = [r["positions"][: recipe.max_steps_traj] for r in val_records]
+        return metrics.ade(preds, gts, on_invalid="ignore") if any(p is not None for p in preds) else float("inf")
 
-        def loss() -> float:
-            gens = vlm.generate(val_records)
-            preds = [g[0].trajectory if g[0].ok else None for g in gens]
-            gts = [r["positions"][: recipe.max_steps_traj] for r in val_records]
-            return metrics.ade(preds, gts, on_invalid="ignore") if any(p is not None for p in preds) else float("inf")
-
-    best = {"loss": float("inf")}
-
-    class KeepBest(TrainerCallback):
-        def on_epoch_end(self, args, state, control, **kw):
-            value = loss()
-            if (np.isfinite(value) and value < best["loss"]) or not (out / "config.json").exists():
-                best.update(loss=float(value), epoch=state.epoch)
-                save_vlm(vlm, out)
-            vlm.model.train()
-
-    trainer = _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [KeepBest()])
-    trainer.train()
-    value = -best["loss"] if recipe.task == "caption" else best["loss"]
-    (out / "best.json").write_text(json.dumps({name: value, "epoch": best.get("epoch")}))
-    return out
+    return ade, "val_ade"

@@ -42,3 +42,81 @@ def record_factory():
 @pytest.fixture
 def rng():
     return np.random.default_rng(1234)
+
+
+def _encoded_images(rec: dict, seed: int) -> dict:
+    """Real JPEG / PNG bytes (Pillow, a core dependency) for the image fields of a factory record."""
+    import io
+
+    from PIL import Image
+
+    rng = np.random.default_rng(seed)
+
+    def enc(arr, fmt, **kw):
+        buf = io.BytesIO()
+        Image.fromarray(arr).save(buf, format=fmt, **kw)
+        return buf.getvalue()
+
+    h, w = 12, 16
+    return {"image": enc(rng.integers(0, 255, (h, w, 3), dtype=np.uint8), "JPEG", quality=90),
+            "depth": enc(rng.integers(300, 2000, (h, w)).astype(np.uint16), "PNG"),
+            "mask": enc((rng.random((h, w)) > 0.7).astype(np.uint8) * 255, "PNG"), "width": w, "height": h}
+
+
+def write_dataset(root, splits: dict[str, int], *, per_shard: int = 2, seed: int = 0) -> dict[str, dict]:
+    """A dataset directory written with the core package only (no open3d / OpenCV): shards, manifest, card.
+
+    Returns the records by key, as the loaders must give them back (images as encoded bytes).
+    """
+    import json
+    import tarfile
+    from pathlib import Path
+
+    import yaml
+
+    from egotraj_data.layout import card_metadata
+    from egotraj_data.records import encode_member, to_sample
+    from egotraj_data.shards import write_manifest
+
+    root = Path(root)
+    (root / "data").mkdir(parents=True, exist_ok=True)
+    out, info = {}, {}
+    k = 0
+    for split, n in splits.items():
+        recs = []
+        for i in range(n):
+            rec = make_record(T=10 + i % 5, seed=seed + k, split=split, key=f"synthetic_{split}_{i:04d}")
+            rec.update(_encoded_images(rec, seed + k))
+            recs.append(rec)
+            out[rec["key"]] = rec
+            k += 1
+        for s in range(0, n, per_shard):
+            path = root / "data" / f"{split}-{s // per_shard:05d}.tar"
+            with tarfile.open(path, "w", format=tarfile.USTAR_FORMAT) as tar:
+                for rec in recs[s : s + per_shard]:
+                    for name, value in to_sample(rec).items():
+                        if name == "__key__":
+                            continue
+                        data = encode_member(name, value)
+                        ti = tarfile.TarInfo(f"{rec['key']}.{name}")
+                        ti.size, ti.mtime, ti.mode = len(data), 0, 0o644
+                        tar.addfile(ti, io_bytes(data))
+        info[split] = {"num_examples": n, "num_bytes": sum(p.stat().st_size for p in (root / "data").glob(f"{split}-*"))}
+    card = yaml.safe_dump({"license": "other", **card_metadata(info)}, sort_keys=False)
+    (root / "README.md").write_text(f"---\n{card}---\n\n# test dataset\n")
+    write_manifest(root)
+    (root / "stats.json").write_text(json.dumps({"splits": {}}))
+    return out
+
+
+def io_bytes(data: bytes):
+    import io
+
+    return io.BytesIO(data)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """A small dataset directory (train 5, validation 2, test 3) and its records by key, core-only."""
+    root = tmp_path_factory.mktemp("tiny") / "egotraj"
+    return root, write_dataset(root, {"train": 5, "validation": 2, "test": 3})

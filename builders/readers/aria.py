@@ -46,32 +46,74 @@ def fisheye624_project(points: np.ndarray, params) -> np.ndarray:
     return np.stack([fx * ud + cx, fy * vd + cy], axis=-1)
 
 
+#: rotation of the upright camera frame from the sensor frame: the upright image is the sensor image turned 90°
+#: clockwise (the Ego-Exo4D MP4s, the paper's ``np.rot90(k=3)``): x_up = -y_sensor, y_up = x_sensor
+R_UPRIGHT_FROM_SENSOR = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+class Rectifier:
+    """Fisheye (sensor orientation) -> undistorted pinhole image, optionally upright; maps built once.
+
+    The output is ``out_size`` (w, h) with focal ``f_out`` and principal point ``c_out`` (pixel centres at
+    integers), defaulting to the official release's pinhole (1408², f = 605.343, c = 703.5) scaled to the
+    image. With ``upright`` the output is turned 90° clockwise (as the person saw it) in the same remap, and
+    :attr:`R_out_from_sensor` says how camera frames turn with it.
+
+    Args:
+        params: FISHEYE624 parameters for the *input* image's resolution.
+        in_size: input (w, h). out_size, f_out, c_out: the pinhole output (defaults above).
+        upright: turn the output upright.
+    """
+
+    def __init__(self, params, in_size: tuple[int, int], out_size: tuple[int, int] | None = None,
+                 f_out: float | None = None, c_out: tuple[float, float] | None = None, *, upright: bool = False):
+        """Build the remap tables."""
+        w, h = out_size or in_size
+        scale = w / RELEASE_PINHOLE["width"]
+        f = f_out or RELEASE_PINHOLE["f"] * scale
+        c = c_out or ((RELEASE_PINHOLE["c"] + 0.5) * scale - 0.5,) * 2
+        self.params, self.in_size, self.out_size, self.upright = np.asarray(params, float), tuple(in_size), (w, h), upright
+        self.K = np.array([[f, 0, c[0]], [0, f, c[1]], [0, 0, 1.0]])
+        self.R_out_from_sensor = R_UPRIGHT_FROM_SENSOR if upright else np.eye(3)
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        rays = np.stack([(u - c[0]) / f, (v - c[1]) / f, np.ones_like(u)], -1)
+        if upright:  # output rays to the sensor frame: r_sensor = Rᵀ r_out, i.e. rows times R
+            rays = rays @ self.R_out_from_sensor
+        uv = fisheye624_project(rays, self.params)
+        self.map_x, self.map_y = uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32)
+
+    def image(self, image: np.ndarray) -> np.ndarray:
+        """The rectified image (bilinear; black outside the fisheye image)."""
+        import cv2
+
+        return cv2.remap(image, self.map_x, self.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+    def mask(self, mask: np.ndarray) -> np.ndarray:
+        """A rectified boolean (or label) mask (nearest neighbour, so labels stay labels)."""
+        import cv2
+
+        m = np.asarray(mask)
+        out = cv2.remap(m.astype(np.uint8) if m.dtype == bool else m, self.map_x, self.map_y,
+                        interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+        return out.astype(bool) if m.dtype == bool else out
+
+
 def undistort_maps(params, out_size: tuple[int, int], f_out: float, c_out: tuple[float, float]):
     """cv2.remap maps taking a fisheye image to a pinhole image of ``out_size`` (w, h), focal ``f_out``."""
-    w, h = out_size
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    rays = np.stack([(u - c_out[0]) / f_out, (v - c_out[1]) / f_out, np.ones_like(u)], -1)
-    uv = fisheye624_project(rays, params)
-    return uv[..., 0].astype(np.float32), uv[..., 1].astype(np.float32)
+    r = Rectifier(params, out_size, out_size, f_out, c_out)
+    return r.map_x, r.map_y
 
 
 def undistort(image: np.ndarray, params, out_size: tuple[int, int] | None = None, f_out: float | None = None,
               c_out: tuple[float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Undistort a sensor-orientation fisheye image to a pinhole image; returns ``(image, K)``.
+    """Undistort one sensor-orientation fisheye image to a pinhole image; returns ``(image, K)``.
 
-    Defaults follow the release (1408², f = 605.343, c = 703.5), scaled to the image's size.
+    Defaults follow the release (1408², f = 605.343, c = 703.5), scaled to the image's size. For many frames
+    of one camera, build a :class:`Rectifier` once instead.
     """
-    import cv2
-
     h, w = image.shape[:2]
-    scale = w / RELEASE_PINHOLE["width"]
-    out_size = out_size or (w, h)
-    f_out = f_out or RELEASE_PINHOLE["f"] * scale
-    c_out = c_out or ((RELEASE_PINHOLE["c"] + 0.5) * scale - 0.5,) * 2
-    mx, my = undistort_maps(params, out_size, f_out, c_out)
-    out = cv2.remap(image, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
-    K = np.array([[f_out, 0, c_out[0]], [0, f_out, c_out[1]], [0, 0, 1.0]])
-    return out, K
+    r = Rectifier(params, (w, h), out_size, f_out, c_out)
+    return r.image(image), r.K
 
 
 def scale_params(params, factor: float):

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from egotraj_builders.clip import Clip
-from egotraj_builders.readers.common import ClipTask, Sidecar, as_bool, safe_key
+from egotraj_builders.readers.common import ClipTask, as_bool, safe_key
 
 PAPER_SCENARIOS = ("Cooking", "Bike Repair", "Health", "Music")
 SPLIT_FILES = {"train": "atomic_descriptions_train.json", "validation": "atomic_descriptions_val.json"}
@@ -35,8 +36,20 @@ def ego_camera(take: dict) -> str:
 
 
 class EgoExo4DReader:
+    """Ego-Exo4D takes -> 4-second clip tasks, and their frames.
+
+    Attributes:
+        STAGES: the pipeline's backends for this source (the build's defaults).
+        SIDECAR_STAGES: the oracles used instead when the synthetic ground-truth sidecar is there.
+    """
+
+    STAGES: ClassVar[dict] = {"localize": {"backend": "llm"}}
+    SIDECAR_STAGES: ClassVar[dict] = {"localize": {"backend": "oracle"}, "segment": {"backend": "oracle"},
+                            "depth": {"backend": "oracle"}}
+
     def __init__(self, root: str | Path, *, window_s: float = 4.0, fps: float = 20.0,
                  scenarios: tuple[str, ...] = PAPER_SCENARIOS):
+        """Check the root; ``window_s`` seconds around each description, sampled at ``fps``."""
         self.root = Path(root)
         self.window_s, self.fps, self.scenarios = float(window_s), float(fps), tuple(scenarios)
         if not (self.root / "takes.json").exists():
@@ -44,11 +57,13 @@ class EgoExo4DReader:
 
     # TFDS-style hooks -------------------------------------------------------------------------
     def _info(self):
+        """The features the build's records have."""
         from egotraj_data.schema import hf_features
 
         return hf_features()
 
     def _split_generators(self) -> dict[str, list[ClipTask]]:
+        """Tasks per split (train / validation from the annotation files); a take is in one split only."""
         takes = {t["take_uid"]: t for t in json.loads((self.root / "takes.json").read_text())}
         out: dict[str, list[ClipTask]] = {}
         for split, fname in SPLIT_FILES.items():
@@ -63,6 +78,7 @@ class EgoExo4DReader:
         return out
 
     def _generate_examples(self, split: str, ann: dict, takes: dict):
+        """One task per kept description of the camera wearer in the paper's scenarios."""
         for take_uid, take_anns in sorted(ann.get("annotations", {}).items()):
             take = takes.get(take_uid)
             if take is None or take.get("parent_task_name") not in self.scenarios:
@@ -93,7 +109,8 @@ class EgoExo4DReader:
     # loading ----------------------------------------------------------------------------------
     def load_clip(self, task: ClipTask) -> Clip:
         """Frames of the task's window at ``fps``, rotated back to the sensor orientation, undistorted if
-        the calibration is a fisheye, with the synthetic sidecar's oracle inputs in ``extras``."""
+        the calibration is a fisheye, with the synthetic sidecar's truth when there is one.
+        """
         import cv2
 
         cap = cv2.VideoCapture(task.media)
@@ -117,12 +134,14 @@ class EgoExo4DReader:
             raise ValueError(f"{task.media}: video ends before frame {missing[0]}")
         rgb = np.stack([frames[j] for j in idx])
         K, rgb = self._intrinsics(task, rgb)
-        clip = Clip(np.ascontiguousarray(rgb), K, meta={"action": task.text, "fps": self.fps},
-                    frames=idx, extras={"times": times})
+        truth = None
         if task.sidecar:
+            from egotraj_builders.synthetic.sidecar import Sidecar
+
             sc = Sidecar(task.sidecar)
-            clip.extras.update(sc.extras(idx, sc.action_near(task.timestamp)))
-        return clip
+            truth = sc.truth(idx, sc.action_near(task.timestamp))
+        return Clip(np.ascontiguousarray(rgb), K, times, idx, self.fps, action=task.text, timestamp=task.timestamp,
+                    truth=truth)
 
     def _intrinsics(self, task: ClipTask, rgb: np.ndarray):
         path = Path(task.calibration)
@@ -134,17 +153,17 @@ class EgoExo4DReader:
             K = np.array([[c["fx"] * s, 0, (c["cx"] + 0.5) * s - 0.5], [0, c["fy"] * s, (c["cy"] + 0.5) * s - 0.5],
                           [0, 0, 1.0]])
             return K, rgb
-        from egotraj_builders.readers.aria import scale_params, undistort
+        from egotraj_builders.readers.aria import Rectifier, scale_params
 
         params, native = aria_rgb_calibration(path)
-        p = scale_params(params, rgb.shape[2] / native)
-        out = [undistort(f, p) for f in rgb]
-        return out[0][1], np.stack([o[0] for o in out])
+        rect = Rectifier(scale_params(params, rgb.shape[2] / native), (rgb.shape[2], rgb.shape[1]))
+        return rect.K, np.stack([rect.image(f) for f in rgb])
 
 
 def aria_rgb_calibration(path: Path) -> tuple[np.ndarray, int]:
     """FISHEYE624 parameters of ``camera-rgb`` from MPS ``online_calibration.jsonl`` (first record), and the
-    native width (1408; MPS records carry no image size)."""
+    native width (1408; MPS records carry no image size).
+    """
     with open(path) as f:
         for line in f:
             rec = json.loads(line)

@@ -13,10 +13,11 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from egotraj_builders.clip import Clip
-from egotraj_builders.readers.common import ClipTask, Sidecar, safe_key
+from egotraj_builders.readers.common import ClipTask, safe_key
 
 from egotraj_data.errors import MissingExtraError
 from egotraj_data.geometry import quat_to_matrix, se3, wxyz_to_xyzw
@@ -72,13 +73,30 @@ def manipulated_object(tracks: dict[str, np.ndarray]) -> tuple[str, float]:
 
 
 class Hot3DClipsReader:
+    """HOT3D-Clips tars -> 4-second window tasks, and their frames with ground-truth camera and object poses.
+
+    Attributes:
+        STAGES: the pipeline's backends for this source: the description (and its span) from the LLM, the
+            dataset's mask, its poses for the camera and the object (no tracking, no registration).
+        SIDECAR_STAGES: the oracles used instead when the synthetic ground-truth sidecar is there.
+    """
+
+    STAGES: ClassVar[dict] = {"describe": {"backend": "llm"}, "localize": {"backend": "description"},
+                    "segment": {"backend": "given"}, "track": {"backend": "none"}, "camera": {"backend": "given"},
+                    "calibrate": {"backend": "none"}, "motion": {"backend": "given"},
+                    "curate": {"drop_out_of_frame": False}}
+    SIDECAR_STAGES: ClassVar[dict] = {"describe": {"backend": "oracle"}, "localize": {"backend": "oracle"},
+                            "depth": {"backend": "oracle"}}
+
     def __init__(self, root: str | Path, *, window_s: float = 4.0, fps: float = 20.0, split: str = "test"):
+        """Check the root; non-overlapping ``window_s`` windows sampled at ``fps``, all in ``split``."""
         self.root = Path(root)
         self.window_s, self.fps, self.split = float(window_s), float(fps), split
         if not (self.root / "clip_splits.json").exists():
             raise FileNotFoundError(f"{self.root / 'clip_splits.json'}: missing (is this a HOT3D-Clips root?)")
 
     def _split_generators(self) -> dict[str, list[ClipTask]]:
+        """The windows of every Aria clip with ground truth, as one split."""
         splits = json.loads((self.root / "clip_splits.json").read_text())
         tasks = []
         for device, ids in sorted(splits.get("train", {}).items()):  # the clips with object ground truth
@@ -89,6 +107,7 @@ class Hot3DClipsReader:
         return {self.split: tasks}
 
     def _generate_examples(self, tar: Path, cid: int):
+        """One task per window: the most displaced object's name and BOP id."""
         frames = read_clip_tar(tar)
         n = len(frames)
         win = int(round(self.window_s * VIDEO_FPS))
@@ -109,6 +128,7 @@ class Hot3DClipsReader:
                            meta={"bop_id": bop, "displacement_m": disp, "clip_id": cid})
 
     def load_clip(self, task: ClipTask) -> Clip:
+        """The window's frames, the object's first-frame mask, camera and object poses (first camera)."""
         import cv2
 
         frames = read_clip_tar(task.media)
@@ -119,17 +139,24 @@ class Hot3DClipsReader:
         calib = frames[idx[0]]["cameras"][STREAM]["calibration"]
         K, rgb = _intrinsics(calib, rgb)
         bop = task.meta["bop_id"]
-        inst = frames[idx[0]]["objects"][bop][0]
-        m = inst.get("masks_modal", {}).get(STREAM)
-        mask = rle_decode(m["rle"], m["height"], m["width"]) if m else None
+        masks = np.stack([_modal_mask(frames[i]["objects"][bop][0], rgb.shape[1:3]) for i in idx])
         T_wc = np.stack([pose_from_dict(frames[i]["cameras"][STREAM]["T_world_from_camera"]) for i in idx])
         T_wo = np.stack([pose_from_dict(frames[i]["objects"][bop][0]["T_world_from_object"]) for i in idx])
-        clip = Clip(np.ascontiguousarray(rgb), K, mask=mask, meta={"object": task.object_name, "fps": self.fps},
-                    frames=idx, extras={"times": times, "T_world_camera": T_wc, "T_world_object": T_wo})
+        truth = None
         if task.sidecar:
+            from egotraj_builders.synthetic.sidecar import Sidecar
+
             sc = Sidecar(task.sidecar)
-            clip.extras.update(sc.extras(idx, sc.gt["actions"][0]))
-        return clip
+            truth = sc.truth(idx, sc.gt["actions"][0])
+        return Clip(np.ascontiguousarray(rgb), K, times, idx, self.fps, mask=masks[0], masks=masks,
+                    T_world_camera=T_wc, T_world_object=T_wo, object_name=task.object_name,
+                    timestamp=task.timestamp, truth=truth)
+
+
+def _modal_mask(instance: dict, shape: tuple[int, int]) -> np.ndarray:
+    """The instance's modal mask in the RGB stream (all False where HOT3D has none: not visible)."""
+    m = instance.get("masks_modal", {}).get(STREAM)
+    return rle_decode(m["rle"], m["height"], m["width"]) if m else np.zeros(shape, bool)
 
 
 def _intrinsics(calib: dict, rgb: np.ndarray):
@@ -139,11 +166,10 @@ def _intrinsics(calib: dict, rgb: np.ndarray):
         fx, fy, cx, cy = p[:4]
         return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]), rgb
     if kind.endswith("FISHEYE624"):
-        from egotraj_builders.readers.aria import scale_params, undistort
+        from egotraj_builders.readers.aria import Rectifier, scale_params
 
-        params = scale_params(p, rgb.shape[2] / calib["image_width"])
-        out = [undistort(f, params) for f in rgb]
-        return out[0][1], np.stack([o[0] for o in out])
+        rect = Rectifier(scale_params(p, rgb.shape[2] / calib["image_width"]), (rgb.shape[2], rgb.shape[1]))
+        return rect.K, np.stack([rect.image(f) for f in rgb])
     raise ValueError(f"unsupported HOT3D camera model {kind!r}")
 
 

@@ -1,6 +1,7 @@
 """Point-cloud helpers with deterministic output order (Open3D's voxel_down_sample is not:
 its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
-breaks byte-identical rebuilds)."""
+breaks byte-identical rebuilds).
+"""
 
 from __future__ import annotations
 

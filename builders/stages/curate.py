@@ -1,4 +1,4 @@
-"""Curation (paper appendix): decide whether a clip's trajectory is kept, and say why not.
+"""Stage 5, curation (paper appendix): decide whether a clip's trajectory is kept, and say why not.
 
 Drops non-rigid objects, low segmentation confidence, objects out of frame in the observation, too
 few tracked points, and failed registration. Each drop names its stage and reason.
@@ -13,6 +13,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Drop:
+    """Why a clip was dropped: the stage that failed and a one-line reason."""
+
     stage: str
     reason: str
 
@@ -27,6 +29,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
           n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None) -> Drop | None:
     """The first failed check as a :class:`Drop`, or None if the clip is kept.
 
+    ``cfg`` is a :class:`~egotraj_builders.config.CurationConfig`.
+
     A step counts as tracked when at least ``cfg.min_track_fraction`` of the first frame's tracked
     points survive there, or when the colored-ICP refinement against the first frame's object cloud was
     accepted there with fitness ``refine_fitness[t] >= cfg.min_refine_fitness`` (0 where it was not):
@@ -37,7 +41,7 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
         return Drop("rigidity", "the manipulated object is not rigid")
     if seg_score < cfg.min_seg_score:
         return Drop("segment", f"segmentation confidence {seg_score:.2f} < {cfg.min_seg_score}")
-    if out_of_frame(mask):
+    if cfg.drop_out_of_frame and out_of_frame(mask):
         return Drop("segment", "object is out of frame in the observation (mask touches the border)")
     if n_points < cfg.min_points:
         return Drop("track", f"only {n_points} tracked points with depth (< {cfg.min_points})")

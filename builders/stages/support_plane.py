@@ -37,7 +37,8 @@ from egotraj_data.geometry import backproject_depth, backproject_pixels
 class PlaneCalibration:
     """The support plane ``n·X = d`` in first-frame coordinates (metres), and per frame the affine field
     ``[a, b, c]`` (T, 3) over u' = u / W - 0.5, v' = v / H - 0.5, the pixels it used (T,), and whether it
-    was applied (T,). ``plane`` is None when no support plane was found (nothing is changed)."""
+    was applied (T,). ``plane`` is None when no support plane was found (nothing is changed).
+    """
 
     plane: tuple[np.ndarray, float] | None
     coeffs: np.ndarray
@@ -100,7 +101,8 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, rin
     """The plane under the object in the first frame: RANSAC on the ring around it, then least squares
     over every static point of the frame within ``refine_m`` of it (twice). None when not found, or when
     the plane holds less than ``min_fraction`` of the frame's static points (a pot's rim under a lid is
-    no support plane to calibrate against)."""
+    no support plane to calibrate against).
+    """
     import open3d as o3d
 
     pts, valid = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
@@ -133,6 +135,60 @@ def _blurred(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np
     return g, gx, gy
 
 
+def _table_pixels(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, float], moving0: np.ndarray,
+                  band: float, edge_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, u)`` of the first frame's pixels on the plane (within ``band`` of it, relative), static, and at
+    least ``edge_px`` away from anything that is not (an occluding contour's gradient does not move with it).
+    """
+    import cv2
+
+    n, d = plane
+    pts, valid = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
+    with np.errstate(invalid="ignore"):
+        on = valid & ~moving0 & (np.abs(np.nan_to_num(pts @ n - d, nan=np.inf)) < band * d)
+    on = cv2.erode(on.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * edge_px + 1,) * 2))
+    return np.nonzero(on)
+
+
+def _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth):
+    """One Gauss-Newton step's ``(A, b, weighted RSS, pixels used)`` of the photometric plane fit at ``m = n / d``.
+
+    ``r``: the table pixels' rays (z = 1) and ``I0`` their frame-0 intensities; ``grads``: the blurred frames
+    and their x / y derivatives by frame; ``inv``: ``T_t_from_first`` per frame. A pixel is skipped in a frame
+    where it leaves the image, falls on ``moving`` or lies behind the depth there (an occluder).
+    """
+    import cv2
+
+    g, gx, gy = grads
+    H, W = depth.shape[1:]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
+    X0 = r / (r @ m)[:, None]
+    for t in frames:
+        R, tt = inv[t][:3, :3], inv[t][:3, 3]
+        Xt = X0 @ R.T + tt
+        z = Xt[:, 2]
+        u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
+        ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
+        ui, vi = np.clip(np.rint(u), 0, W - 1).astype(int), np.clip(np.rint(v), 0, H - 1).astype(int)
+        with np.errstate(invalid="ignore"):
+            ok &= ~moving[t][vi, ui] & ~(depth[t][vi, ui] < 0.95 * z)
+        if ok.sum() < 100:
+            continue
+        mu, mv = u[ok].astype(np.float32)[:, None], v[ok].astype(np.float32)[:, None]
+        It, Gx, Gy = (cv2.remap(img, mu, mv, cv2.INTER_LINEAR)[:, 0] for img in (g[t], gx[t], gy[t]))
+        gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
+        res = gain * It + bias - I0[ok]
+        w = _huber_weights(res, 1.5, eps=1e-6)
+        zt, X, Xo = z[ok], Xt[ok], X0[ok]
+        dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt, -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
+        J = -((dIdX @ R) * Xo).sum(1)[:, None] * Xo  # d I / d m, as dX0/dm = -X0 X0^T
+        A += (J * w[:, None]).T @ J
+        b += (J * w[:, None]).T @ res
+        wrss, used = wrss + float((w * res**2).sum()), used + len(res)
+    return A, b, wrss, used
+
+
 def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plane: tuple[np.ndarray, float],
                       depth: np.ndarray, moving: np.ndarray, *, frame_step: int = 2, max_pixels: int = 20000,
                       blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
@@ -163,6 +219,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         K: (3, 3) intrinsics. poses: (T, 4, 4) ``T_first_from_t``, metres.
         plane: ``(n, d)`` with ``n·X = d`` in first-frame coordinates (from :func:`support_plane`).
         depth: (T, H, W) metres, NaN = none. moving: (T, H, W) bool, the object's hull per frame.
+
     Returns:
         ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd`` and ``change``.
     """
@@ -173,78 +230,91 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         n, d = -n, -d
     T, H, W = depth.shape
     report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan")}
-    pts, valid = backproject_depth(np.nan_to_num(depth[0], nan=0.0), K)
-    with np.errstate(invalid="ignore"):
-        on = valid & ~moving[0] & (np.abs(np.nan_to_num(pts @ n - d, nan=np.inf)) < band * d)
-    on = cv2.erode(on.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * edge_px + 1,) * 2))
-    vv, uu = np.nonzero(on)
+    vv, uu = _table_pixels(depth[0], K, (n, d), moving[0], band, edge_px)
     if len(uu) < min_pixels or T < 2:
         return None, report
     rays_all = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # z = 1
     inv = np.linalg.inv(poses)  # camera t from first
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     used_frames = [0, *frames]  # only these are converted, blurred and kept (memory: 3 float maps a frame)
     gray = np.stack([cv2.cvtColor(images[t], cv2.COLOR_RGB2GRAY) if images[t].ndim == 3 else images[t]
                      for t in used_frames])
-    m = n / d
-    A = np.zeros((3, 3))
+    m, A, wrss, used, r = n / d, np.zeros((3, 3)), 0.0, 0, rays_all[:0]
     for sigma in blurs:
         g, gx, gy = (dict(zip(used_frames, a)) for a in _blurred(gray, sigma))
         keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
         r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
-        for _ in range(iters):
-            A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
-            X0 = r / (r @ m)[:, None]
-            for t in frames:
-                R, tt = inv[t][:3, :3], inv[t][:3, 3]
-                Xt = X0 @ R.T + tt
-                z = Xt[:, 2]
-                u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
-                ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
-                ui, vi = np.clip(np.rint(u), 0, W - 1).astype(int), np.clip(np.rint(v), 0, H - 1).astype(int)
-                with np.errstate(invalid="ignore"):
-                    ok &= ~moving[t][vi, ui] & ~(depth[t][vi, ui] < 0.95 * z)
-                if ok.sum() < 100:
-                    continue
-                mu, mv = u[ok].astype(np.float32)[:, None], v[ok].astype(np.float32)[:, None]
-                It, Gx, Gy = (cv2.remap(img, mu, mv, cv2.INTER_LINEAR)[:, 0] for img in (g[t], gx[t], gy[t]))
-                gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
-                res = gain * It + bias - I0[ok]
-                w = _huber_weights(res, 1.5, eps=1e-6)
-                zt, X, Xo = z[ok], Xt[ok], X0[ok]
-                dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt,
-                                        -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
-                J = -((dIdX @ R) * Xo).sum(1)[:, None] * Xo  # d I / d m, as dX0/dm = -X0 X0^T
-                A += (J * w[:, None]).T @ J
-                b += (J * w[:, None]).T @ res
-                wrss, used = wrss + float((w * res**2).sum()), used + len(res)
-            if used < min_pixels:
-                return None, report
-            delta = -np.linalg.lstsq(A, b, rcond=None)[0]
-            step = np.linalg.norm(delta) / np.linalg.norm(m)
-            m = m + delta * min(1.0, 0.05 / max(step, 1e-12))  # at most 5 % a step: no leap where A is flat
-            if np.abs(delta).max() < 1e-7 * np.linalg.norm(m):
-                break
-    d_new = 1.0 / np.linalg.norm(m)
-    n_new = m * d_new
-    grad = -m / np.linalg.norm(m) ** 3  # d d / d m
-    ray = backproject_pixels(np.array(_centroid(moving[0]) or (W / 2, H / 2)), 1.0, K)
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12  # no parallax: the distance is unobservable
-        var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
-        rel_sd = np.sqrt(var) / d_new if np.isfinite(var) and var >= 0 else np.inf
-        change = (d_new / (ray @ n_new)) / (d / (ray @ n)) - 1
+        m, A, wrss, used = _gauss_newton(m, r, I0, frames, (g, gx, gy), inv, K, moving, depth, iters, min_pixels)
+        if m is None:
+            return None, report
+    (n_new, d_new), rel_sd, change = _fit_uncertainty(m, A, wrss, used, (n, d), moving[0], K)
     report.update(pixels=len(r), frames=len(frames), rel_sd=float(rel_sd), change=float(change))
     if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
         return None, report
     return (n_new, float(d_new)), report
 
 
+def _gauss_newton(m, r, I0, frames, grads, inv, K, moving, depth, iters: int, min_pixels: int):
+    """Up to ``iters`` damped Gauss-Newton steps on ``m = n / d`` (at most 5 % a step: no leap where ``A`` is
+    flat); ``(m, A, weighted RSS, pixels)``, with ``m`` None when fewer than ``min_pixels`` pixels are usable."""
+    A, wrss, used = np.zeros((3, 3)), 0.0, 0
+    for _ in range(iters):
+        A, b, wrss, used = _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth)
+        if used < min_pixels:
+            return None, A, wrss, used
+        delta = -np.linalg.lstsq(A, b, rcond=None)[0]
+        step = np.linalg.norm(delta) / np.linalg.norm(m)
+        m = m + delta * min(1.0, 0.05 / max(step, 1e-12))
+        if np.abs(delta).max() < 1e-7 * np.linalg.norm(m):
+            break
+    return m, A, wrss, used
+
+
+def _fit_uncertainty(m, A, wrss: float, used: int, start: tuple[np.ndarray, float], moving0, K):
+    """The fitted plane ``(n, d)``, the relative standard error of ``d`` (inf when ``A`` is singular: no
+    parallax makes the distance unobservable), and the relative change of the plane's depth at the object.
+    """
+    H, W = moving0.shape
+    n, d = start
+    d_new = 1.0 / np.linalg.norm(m)
+    n_new = m * d_new
+    grad = -m / np.linalg.norm(m) ** 3  # d d / d m
+    ray = backproject_pixels(np.array(_centroid(moving0) or (W / 2, H / 2)), 1.0, K)
+    with np.errstate(all="ignore"):
+        ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12
+        var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
+        rel_sd = np.sqrt(var) / d_new if np.isfinite(var) and var >= 0 else np.inf
+        change = (d_new / (ray @ n_new)) / (d / (ray @ n)) - 1
+    return (n_new, d_new), rel_sd, change
+
+
+def _frame_field(depth_t, pose_t, plane, moving_t, grid, ring_px: int, gap_px: int, band: float,
+                 min_pixels: int, min_support: float) -> tuple[np.ndarray | None, int]:
+    """Frame t's affine field ``[a, b, c]`` of plane depth / estimated depth on the ring around the object.
+
+    Returns the field and the ring pixels it used; ``(None, 0)`` when the object does not stand on the plane
+    there. ``grid``: pixel coordinates ``(u, v)`` (H, W) and their rays (H, W, 3) with z = 1.
+    """
+    uu, vv, rays = grid
+    H, W = depth_t.shape
+    n0, d0 = plane
+    R, c = pose_t[:3, :3], pose_t[:3, 3]  # X_first = R X_t + c
+    n_t, d_t = R.T @ n0, d0 - n0 @ c  # the plane in camera t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_plane = d_t / (rays @ n_t)
+        ratio = z_plane / depth_t
+    around = _ring(moving_t, ring_px, gap_px) & np.isfinite(ratio) & (z_plane > 0)
+    ring = around & (np.abs(ratio - 1) < band)
+    if ring.sum() < max(min_pixels, min_support * around.sum()):  # the object must stand on the plane
+        return None, 0
+    uv = np.stack([uu[ring], vv[ring]], 1)
+    return fit_affine_ratio(uv, ratio[ring], (H, W)), int(ring.sum())
+
+
 def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, moving: np.ndarray, *,
                        images: np.ndarray | None = None, metric_poses: bool = False, scale: str = "auto",
                        ring_px: int = 20, gap_px: int = 4, band: float = 0.05, min_pixels: int = 300,
-                       min_support: float = 0.5, max_correction: float = 0.1,
+                       min_support: float = 0.5, max_correction: float = 0.1, plane_ring_px: int = 40,
                        photometric: dict | None = None) -> tuple[np.ndarray, PlaneCalibration]:
     """Depth maps with each frame's local scale field near the object fitted to the support plane.
 
@@ -263,7 +333,9 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     A frame keeps its depth (``applied`` False) when fewer than ``min_pixels`` plane pixels, or less than
     ``min_support`` of the ring's pixels, lie on the plane around the object (a lid on a pot, an object
     held in front of a wall), or when the field departs from 1 by more than ``max_correction`` there.
-    ``photometric``: keyword arguments of :func:`photometric_plane`.
+    The plane itself is fitted on a wider ring, ``plane_ring_px`` around the first frame's object
+    (:func:`support_plane`), the fields on ``ring_px`` around each frame's. ``photometric``: keyword
+    arguments of :func:`photometric_plane`.
     """
     if scale not in ("auto", "first", "plane", "photometric"):
         raise ValueError(f"scale must be 'auto', 'first', 'plane' or 'photometric', got {scale!r}")
@@ -274,7 +346,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     T, H, W = depth.shape
     coeffs = np.tile(np.array([1.0, 0.0, 0.0]), (T, 1))
     n_px, applied = np.zeros(T, int), np.zeros(T, bool)
-    plane = support_plane(depth[0], K, moving[0], ring_px=max(ring_px, 40))
+    plane = support_plane(depth[0], K, moving[0], ring_px=plane_ring_px)
     out = depth.astype(np.float32).copy()
     if plane is None:
         return out, PlaneCalibration(None, coeffs, n_px, applied, "none")
@@ -282,26 +354,26 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     if scale == "photometric":
         metric, report = photometric_plane(images, K, poses, plane, depth, moving, **(photometric or {}))
         plane, scale = (metric, "photometric") if metric is not None else (plane, "first")
-    n0, d0 = plane
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
-    rays = backproject_pixels(np.stack([uu, vv], -1), np.ones_like(uu), K)  # (H, W, 3), z = 1
     basis = _affine_basis(uu, vv, (H, W))  # (H, W, 3)
+    rays = backproject_pixels(np.stack([uu, vv], -1), np.ones_like(uu), K)  # (H, W, 3), z = 1
     for t in range(T):
-        R, c = poses[t][:3, :3], poses[t][:3, 3]  # X_first = R X_t + c
-        n_t, d_t = R.T @ n0, d0 - n0 @ c  # the plane in camera t
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z_plane = d_t / (rays @ n_t)
-            ratio = z_plane / depth[t]
-        around = _ring(moving[t], ring_px, gap_px) & np.isfinite(ratio) & (z_plane > 0)
-        ring = around & (np.abs(ratio - 1) < band)
-        if ring.sum() < max(min_pixels, min_support * around.sum()):  # the object must stand on the plane
+        coef, n_px[t] = _frame_field(depth[t], poses[t], plane, moving[t], (uu, vv, rays), ring_px, gap_px, band,
+                                     min_pixels, min_support)
+        if coef is None or not np.isfinite(coef).all():
             continue
-        uv = np.stack([uu[ring], vv[ring]], 1)
-        coef = fit_affine_ratio(uv, ratio[ring], (H, W))
-        n_px[t] = int(ring.sum())
-        if not np.isfinite(coef).all() or np.abs(basis[moving[t]] @ coef - 1).max(initial=0.0) > max_correction:
+        if np.abs(basis[moving[t]] @ coef - 1).max(initial=0.0) > max_correction:
             continue
         coeffs[t], applied[t] = coef, True
+
+    _apply_fields(out, depth, coeffs, applied, basis, moving, scale)
+    return out, PlaneCalibration(plane, coeffs, n_px, applied, scale, report)
+
+
+def _apply_fields(out, depth, coeffs, applied, basis, moving, scale: str) -> None:
+    """Rescale ``out`` (in place) by each calibrated frame's field; normalise to frame 0's scale at the object
+    (``first``), or give skipped frames the nearest calibrated frame's scale (``photometric``)."""
+    H, W = depth.shape[1:]
 
     def at_object(t: int) -> float:
         c = _centroid(moving[t])
@@ -317,4 +389,3 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
             src = int(done[np.argmin(np.abs(done - t))])
             coeffs[t] = [at_object(src), 0.0, 0.0]
             out[t] = (depth[t] * coeffs[t, 0]).astype(np.float32)
-    return out, PlaneCalibration(plane, coeffs, n_px, applied, scale, report)

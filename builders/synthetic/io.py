@@ -1,5 +1,6 @@
 """Deterministic file writers shared by the synthetic layouts: JSON, MP4, tar members, RLE masks
-(images are encoded by :mod:`egotraj_builders.images`)."""
+(images are encoded by :mod:`egotraj_builders.images`).
+"""
 
 from __future__ import annotations
 

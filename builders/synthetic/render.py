@@ -72,7 +72,8 @@ class Body:
 @dataclass
 class Frame:
     """One rendered frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres (0 = nothing hit),
-    ``instance`` (H, W) uint8 instance ids (0 = background)."""
+    ``instance`` (H, W) uint8 instance ids (0 = background).
+    """
 
     rgb: np.ndarray
     depth: np.ndarray
@@ -134,7 +135,8 @@ class Renderer:
     def render(self, items: list[tuple[Body, np.ndarray]], T_world_cam: np.ndarray,
                vertices: dict[str, np.ndarray] | None = None) -> Frame:
         """Render bodies at world poses (4x4 ``T_world_from_body``); ``vertices`` overrides the rest
-        vertices of non-rigid bodies (their current shape, in the body frame)."""
+        vertices of non-rigid bodies (their current shape, in the body frame).
+        """
         import open3d as o3d
 
         scene = o3d.t.geometry.RaycastingScene()

@@ -14,6 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from egotraj_builders.clip import Truth
 from egotraj_builders.images import depth_png_bytes, png_bytes
 from egotraj_builders.synthetic.io import write_bytes, write_json
 from egotraj_builders.synthetic.render import Frame
@@ -42,5 +43,44 @@ def write_take_truth(root: Path, take: Take, extra: dict | None = None) -> None:
 
 
 def write_frame_truth(root: Path, index: int, frame: Frame) -> None:
+    """Write frame ``index``'s depth (uint16 mm PNG) and instance ids (uint8 PNG)."""
     write_bytes(root / "depth" / f"{index:06d}.png", depth_png_bytes(frame.depth))
     write_bytes(root / "instances" / f"{index:06d}.png", png_bytes(frame.instance))
+
+
+class Sidecar:
+    """Reader of one ``ground_truth/<name>/`` folder: poses, depth, instance maps, actions."""
+
+    def __init__(self, root: str | Path):
+        """Read ``gt.json`` and ``poses.npz`` of ``root``."""
+        import json
+
+        self.root = Path(root)
+        self.gt = json.loads((self.root / "gt.json").read_text())
+        with np.load(self.root / "poses.npz", allow_pickle=False) as z:
+            self.camera, self.objects = z["camera"], z["objects"]
+        self.instances = {r["name"]: r for r in self.gt["instances"]}
+
+    def depth(self, frames) -> np.ndarray:
+        """(T, H, W) float32 metres of video frames ``frames``, NaN where nothing was hit."""
+        from egotraj_builders.clip_dir import read_depth_file
+
+        return np.stack([read_depth_file(self.root / "depth" / f"{i:06d}.png") for i in frames])
+
+    def instance_maps(self, frames) -> np.ndarray:
+        """(T, H, W) uint8 instance ids of video frames ``frames``."""
+        import cv2
+
+        return np.stack([cv2.imread(str(self.root / "instances" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
+                         for i in frames])
+
+    def action_near(self, timestamp: float) -> dict:
+        """The generated action whose timestamp is closest to ``timestamp`` (seconds)."""
+        return min(self.gt["actions"], key=lambda a: abs(a["timestamp"] - timestamp))
+
+    def truth(self, frames, action: dict) -> Truth:
+        """The :class:`~egotraj_builders.clip.Truth` of video frames ``frames`` for ``action``."""
+        hand = self.instances.get("hand", {}).get("instance_id")
+        return Truth(depth=self.depth(frames), instances=self.instance_maps(frames),
+                     object_instance=self.instances[action["body"]]["instance_id"], hand_instance=hand,
+                     span=(action["start_s"], action["end_s"]), text=action["text"])

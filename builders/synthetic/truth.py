@@ -2,15 +2,15 @@
 
 For the object points visible in the first frame: ``position(t)`` is their centroid moved by the
 object's true rigid motion, ``rotation(t)`` the object's rotation relative to t=0, both in the first
-frame's camera coordinates (OpenCV axes, metres); ``camera_pose(t) = T_first_from_t``.
+frame's camera coordinates (OpenCV axes, metres); ``camera_pose(t) = T_first_from_t``. (The official release
+got both wrong for HOT3D: it kept absolute rotations and per-step camera frames.)
 """
 
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.stages.poses import relative_motion, trajectory_from_poses
 
-from egotraj_data.geometry import backproject_depth
+from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, se3_inverse
 
 __all__ = ["relative_motion", "trajectory", "visible_points"]
 
@@ -22,6 +22,16 @@ def visible_points(depth0: np.ndarray, instance0: np.ndarray, instance_id: int, 
     return pts[sel]
 
 
+def relative_motion(T_world_cam0: np.ndarray, T_world_obj: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) motions ``M(t) = T_c0_w T_w_o(t) T_w_o(0)⁻¹ T_w_c0`` with ``p_c0(t) = M(t) p_c0(0)``."""
+    T_c0_o = se3_inverse(T_world_cam0) @ T_world_obj
+    return T_c0_o @ se3_inverse(T_c0_o[0])
+
+
 def trajectory(T_world_cam: np.ndarray, T_world_obj: np.ndarray, centroid0: np.ndarray) -> dict[str, np.ndarray]:
-    """Ground truth for one clip (see :func:`egotraj_builders.stages.poses.trajectory_from_poses`)."""
-    return trajectory_from_poses(T_world_cam, T_world_obj, centroid0)
+    """``positions`` (T,3), ``rotvecs`` (T,3), ``quaternions`` (T,4, xyzw), ``camera_poses`` (T,4,4,
+    T_first_from_t) from world poses of camera and object and the initial centroid (first-camera)."""
+    M = relative_motion(T_world_cam[0], T_world_obj)
+    R = M[:, :3, :3]
+    return {"positions": np.einsum("tij,j->ti", R, centroid0) + M[:, :3, 3], "rotvecs": matrix_to_rotvec(R),
+            "quaternions": matrix_to_quat(R), "camera_poses": se3_inverse(T_world_cam[0]) @ T_world_cam}

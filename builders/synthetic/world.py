@@ -148,106 +148,126 @@ def _pose_on_table(xy: np.ndarray, yaw: float) -> np.ndarray:
     return se3(Rotation.from_euler("z", yaw).as_matrix(), np.array([xy[0], xy[1], 0.0]))
 
 
-def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool = True) -> Take:
-    """Sample a take (scene, motions, descriptions) deterministically from ``seed``."""
-    cfg = config or TakeConfig()
-    rng = np.random.default_rng(seed)
-    bodies = _static_bodies(rng)
-    next_id = 10
-    occupied: list[tuple[np.ndarray, float]] = []
-    init: dict[str, np.ndarray] = {b.name: np.eye(4) for b in bodies}
+class _Scene:
+    """Bodies being placed on the table: ids, initial poses and free table space (one RNG, in call order)."""
 
-    def add(category: str, object_name: str | None = None) -> Body:
-        nonlocal next_id
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.bodies = _static_bodies(rng)
+        self.next_id = 10
+        self.occupied: list[tuple[np.ndarray, float]] = []
+        self.init: dict[str, np.ndarray] = {b.name: np.eye(4) for b in self.bodies}
+
+    def add(self, category: str, object_name: str | None = None) -> Body:
+        """A new object of ``category`` at a free place on the table, at a random yaw."""
+        rng = self.rng
         mesh, size = build_mesh(category, rng)
         cat = CATEGORIES.get(category)
-        name = f"{category}{next_id}"
-        b = Body.from_mesh(name, next_id, mesh, Texture.random(rng, (30, 70)), rigid=cat.rigid if cat else True,
+        name = f"{category}{self.next_id}"
+        b = Body.from_mesh(name, self.next_id, mesh, Texture.random(rng, (30, 70)), rigid=cat.rigid if cat else True,
                            meta={"category": category, "size": size[0] if category == "towel" else size,
                                  "dims": size, "object_name": object_name or rng.choice(cat.names)})
         if not b.rigid:
             b.rest_vertices = b.vertices.copy()
-        next_id += 1
-        bodies.append(b)
-        xy = _place(rng, occupied, 0.5 * max(size[0], size[1]))
-        init[name] = _pose_on_table(xy, rng.uniform(-np.pi, np.pi))
+        self.next_id += 1
+        self.bodies.append(b)
+        xy = _place(rng, self.occupied, 0.5 * max(size[0], size[1]))
+        self.init[name] = _pose_on_table(xy, rng.uniform(-np.pi, np.pi))
         return b
 
-    manip: list[Body] = [add(rng.choice(RIGID_CATEGORIES)) for _ in range(max(1, cfg.actions))]
-    for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
-        same = rng.random() < 0.5  # similar objects are where segmentation fails
-        add(manip[0].meta["category"] if same else rng.choice(RIGID_CATEGORIES))
-    towel = add("towel") if rng.random() < cfg.towel_prob else None
-    pot = lid = None
-    if rng.random() < 0.15 and allow_pot:
-        pot = add("pot")
-        lid_mesh, lid_size = build_mesh("lid", rng)
-        lid = Body.from_mesh(f"lid{next_id}", next_id, lid_mesh, Texture.random(rng, (30, 70)),
+    def add_lid(self, pot: Body) -> Body:
+        """A lid resting on ``pot``."""
+        lid_mesh, lid_size = build_mesh("lid", self.rng)
+        lid = Body.from_mesh(f"lid{self.next_id}", self.next_id, lid_mesh, Texture.random(self.rng, (30, 70)),
                              meta={"category": "lid", "dims": lid_size, "object_name": "lid"})
-        next_id += 1
-        bodies.append(lid)
-        init[lid.name] = init[pot.name] @ se3(np.eye(3), np.array([0, 0, pot.meta["dims"][2]]))
-    hand = None
-    if rng.random() < cfg.hand_prob:
+        self.next_id += 1
+        self.bodies.append(lid)
+        self.init[lid.name] = self.init[pot.name] @ se3(np.eye(3), np.array([0, 0, pot.meta["dims"][2]]))
+        return lid
+
+    def add_hand(self) -> Body:
+        """The wearer's forearm, hidden below the floor until it grasps something."""
         arm = _cyl(0.035, 0.45, z0=0.0, res=16)
         arm.rotate(Rotation.from_euler("x", -np.radians(110)).as_matrix(), center=(0, 0, 0))
-        hand = Body.from_mesh("hand", 250, arm, Texture.random(rng, (20, 40)), meta={"category": "hand"})
+        hand = Body.from_mesh("hand", 250, arm, Texture.random(self.rng, (20, 40)), meta={"category": "hand"})
         hand.texture.base[:] = [0.78, 0.57, 0.45]
-        bodies.append(hand)
-        init["hand"] = HIDDEN
+        self.bodies.append(hand)
+        self.init["hand"] = HIDDEN
+        return hand
 
+
+def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool = True) -> Take:
+    """Sample a take (scene, motions, descriptions) deterministically from ``seed``."""
+    cfg = config or TakeConfig()
+    rng = np.random.default_rng(seed)
+    scene = _Scene(rng)
+    manip: list[Body] = [scene.add(rng.choice(RIGID_CATEGORIES)) for _ in range(max(1, cfg.actions))]
+    for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
+        same = rng.random() < 0.5  # similar objects are where segmentation fails
+        scene.add(manip[0].meta["category"] if same else rng.choice(RIGID_CATEGORIES))
+    towel = scene.add("towel") if rng.random() < cfg.towel_prob else None
+    lid = scene.add_lid(scene.add("pot")) if rng.random() < 0.15 and allow_pot else None
+    hand = scene.add_hand() if rng.random() < cfg.hand_prob else None
     duration = 2.5 + cfg.spacing_s * (max(1, cfg.actions) - 1) + 2.5
     F = round(duration * cfg.fps)
     times = np.arange(F) / cfg.fps
-    poses = {b.name: np.tile(init[b.name], (F, 1, 1)) for b in bodies}
+    poses = {b.name: np.tile(scene.init[b.name], (F, 1, 1)) for b in scene.bodies}
     fold = np.zeros(F) if towel is not None else None
     base_cam = mo.look_at(np.array([rng.uniform(-0.05, 0.05), -0.38, 0.42]),
                           np.array([rng.uniform(-0.05, 0.05), 0.1, 0.0]))
     camera = mo.head_motion(times, base_cam, rng, rot_deg=cfg.head_rot_deg, trans_cm=cfg.head_trans_cm)
-
     actions: list[Action] = []
     state = {b.name: "table" for b in manip}
     for k in range(max(1, cfg.actions)):
         ts = 2.5 + cfg.spacing_s * k + rng.uniform(-0.2, 0.2)
         dur = rng.uniform(1.2, 2.0)
         start = ts - dur / 2 + rng.uniform(-0.3, 0.3)
-        end = start + dur
-        if k == 0 and towel is not None and rng.random() < 0.5:
-            b, verb = towel, "fold"
-        elif k == 0 and lid is not None:
-            b, verb = lid, "open"
-        else:
-            live = [m for m in manip if state[m.name] != "gone"] or manip
-            held = [m for m in live if state[m.name] == "held"]
-            b = held[0] if held and rng.random() < 0.7 else live[int(rng.integers(len(live)))]
-            verbs = CATEGORIES[b.meta["category"]].verbs
-            if state[b.name] == "held":
-                verbs = tuple(v for v in (*verbs, "put down") if v in mo.ALLOWED_WHEN_HELD)
-            verb = str(rng.choice(verbs))
-            state[b.name] = mo.NEXT_STATE.get(verb, state[b.name])
-        sel = (times >= start) & (times <= end)
-        s = (times[sel] - start) / dur
-        after = times > end
-        if verb == "fold":
-            fold[sel] = mo.ease(s)
-            fold[after] = 1.0
-        else:
-            start_pose = poses[b.name][int(np.searchsorted(times, start))]
-            height = float(start_pose[2, 3])
-            prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=height)
-            poses[b.name][sel] = prim.poses(start_pose, s)
-            poses[b.name][after] = prim.poses(start_pose, np.array([1.0]))[0]
-        if hand is not None:
-            window = (times >= start - 0.3) & (times <= end + 0.3)
-            idx0 = int(np.searchsorted(times, start))
-            grasp = _grasp_offset(poses[b.name][idx0], b.meta.get("dims", (0.1, 0.1, 0.05)))
-            poses["hand"][window] = poses[b.name][window] @ grasp
+        b, verb = _choose_action(rng, k, towel, lid, manip, state)
+        _animate(rng, b, verb, times, start, dur, poses, fold, hand)
         template, lemma = TEMPLATES[verb][int(rng.integers(len(TEMPLATES[verb])))]
         side = "left" if rng.random() < 0.5 else "right"
         text = template.format(o=b.meta["object_name"], side=side)
-        actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(end), float(ts),
-                              text, lemma))
-    return Take(cfg, seed, bodies, poses, camera, actions, fold, duration)
+        actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(start + dur),
+                              float(ts), text, lemma))
+    return Take(cfg, seed, scene.bodies, poses, camera, actions, fold, duration)
+
+
+def _choose_action(rng, k: int, towel, lid, manip: list[Body], state: dict) -> tuple[Body, str]:
+    """Which body the k-th action moves and its verb: the towel or the lid first if there is one, else a
+    manipulable object (the held one more likely), with a verb its category and state allow."""
+    if k == 0 and towel is not None and rng.random() < 0.5:
+        return towel, "fold"
+    if k == 0 and lid is not None:
+        return lid, "open"
+    live = [m for m in manip if state[m.name] != "gone"] or manip
+    held = [m for m in live if state[m.name] == "held"]
+    b = held[0] if held and rng.random() < 0.7 else live[int(rng.integers(len(live)))]
+    verbs = CATEGORIES[b.meta["category"]].verbs
+    if state[b.name] == "held":
+        verbs = tuple(v for v in (*verbs, "put down") if v in mo.ALLOWED_WHEN_HELD)
+    verb = str(rng.choice(verbs))
+    state[b.name] = mo.NEXT_STATE.get(verb, state[b.name])
+    return b, verb
+
+
+def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: dict, fold, hand) -> None:
+    """Write the action's motion into ``poses`` (or the towel's ``fold``), and the hand's grasp around it."""
+    end = start + dur
+    sel = (times >= start) & (times <= end)
+    s = (times[sel] - start) / dur
+    after = times > end
+    if verb == "fold":
+        fold[sel] = mo.ease(s)
+        fold[after] = 1.0
+    else:
+        start_pose = poses[b.name][int(np.searchsorted(times, start))]
+        prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=float(start_pose[2, 3]))
+        poses[b.name][sel] = prim.poses(start_pose, s)
+        poses[b.name][after] = prim.poses(start_pose, np.array([1.0]))[0]
+    if hand is not None:
+        window = (times >= start - 0.3) & (times <= end + 0.3)
+        grasp = _grasp_offset(poses[b.name][int(np.searchsorted(times, start))], b.meta.get("dims", (0.1, 0.1, 0.05)))
+        poses["hand"][window] = poses[b.name][window] @ grasp
 
 
 def _grasp_offset(obj_pose: np.ndarray, dims) -> np.ndarray:

@@ -83,12 +83,16 @@ def test_best_of_n():
     assert M.best_of_n(arr, np.zeros((2, 2, 3))) == 0.0
 
 
-def test_evaluate_reports_all_columns():
+def test_evaluate_reports_all_columns_hand_computed():
     K = intrinsics_matrix(100.0, 100.0, 50.0, 50.0)
     gt = [np.c_[traj([[0, 0, 1], [0, 0, 1]]), np.zeros((2, 3))]]
-    rep = M.evaluate(gt, gt, K=K, image_size=(100, 100))
+    pred = [np.c_[traj([[0.1, 0, 1], [0, 0.2, 1]]), traj([[0, 0, 0], [0.3, 0, 0]])]]  # 10 / 20 px, 0 / 0.3 rad
+    rep = M.evaluate(pred, gt, K=K, image_size=(100, 100))
     assert set(rep) >= {"ade", "fde", "ade_2d", "fde_2d", "gd_rad", "gd_deg", "n_invalid"}
-    assert rep["ade"] == 0.0 and rep["gd_deg"] == 0.0
+    assert rep["ade"] == pytest.approx(0.15) and rep["fde"] == pytest.approx(0.2)
+    assert rep["ade_2d"] == pytest.approx(0.15) and rep["fde_2d"] == pytest.approx(0.2)  # normalised by the size
+    assert rep["gd_rad"] == pytest.approx(0.15) and rep["gd_deg"] == pytest.approx(np.degrees(0.15))
+    assert rep["n_invalid"] == 0
 
 
 def test_mismatched_counts_raise():

@@ -142,7 +142,7 @@ def test_vlm_recipe_trains_with_trainer_and_reloads(text_tokenizer, tmp_path):
         assert (out / f).exists(), f
     greedy, sampled = model_predictions(out, recs[:2], samples=2, top_p=0.9, max_steps=2)
     assert len(greedy) == 2 and len(sampled[0]) == 2
-    assert all(p is None or p.shape[1] == 6 for p in greedy)
+    assert all(p is not None and p.shape == (2, 6) for p in greedy)  # constrained decoding: every output parses
 
 
 @pytest.mark.parametrize("family", ["blip2", "llava"])

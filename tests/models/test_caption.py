@@ -3,6 +3,8 @@ trajectory reaches the model (it disambiguates descriptions the image cannot), t
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -12,6 +14,7 @@ pytest.importorskip("tokenizers")
 from egotraj_models import TrajectoryTokenizer  # noqa: E402
 from egotraj_models.adapter import IGNORE  # noqa: E402
 from egotraj_models.caption import CaptionVLM, reference  # noqa: E402
+from egotraj_models.caption_metrics import MetricUnavailable  # noqa: E402
 from egotraj_models.tiny import tiny_text_tokenizer, tiny_vlm  # noqa: E402
 
 DESCRIPTIONS = ["picks up the cup", "pushes the cup forward", "rotates the cup", "shakes the cup"]
@@ -123,8 +126,10 @@ def test_caption_recipe_trains_reloads_and_overrides_the_prompt(tmp_path):
 
     try:
         glove = GloVe()
-    except Exception:
-        pytest.skip("no GloVe vectors")
+    except MetricUnavailable as e:
+        if os.environ.get("EGOTRAJ_REQUIRE_CAPTION_METRICS") == "1":
+            raise
+        pytest.skip(str(e))
     tok = tokenizer()
     model, improc = tiny_vlm("llava", tok)
     src = tmp_path / "tiny-llava"
@@ -143,10 +148,10 @@ def test_caption_recipe_trains_reloads_and_overrides_the_prompt(tmp_path):
     assert not load_trained(out, with_trajectory=False).with_trajectory
     try:
         res = evaluate_captioners([str(out)], recs[:4], with_trajectory=False, impl="nltk", glove=glove)
-    except Exception as e:
-        if "WordNet" in str(e):
-            pytest.skip(str(e))
-        raise
+    except MetricUnavailable as e:
+        if os.environ.get("EGOTRAJ_REQUIRE_CAPTION_METRICS") == "1":
+            raise
+        pytest.skip(str(e))
     row = res["rows"][0]
     assert row["trajectory"] is False and row["n"] == 4 and 0 <= row["sim_v"] <= 1
     assert len(res["predictions"]["cap"]) == 4 and res["predictions"]["cap"][0]["reference"] == "picks up the cup"

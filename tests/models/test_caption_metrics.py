@@ -77,12 +77,23 @@ def test_verbs_with_wordnet_lemmas_and_phrasal_particles(wordnet):
              "hand over", "C stirs the soup with a spoon.": "stir", "C carries the box": "carry",
              "C focuses the camera.": "focus", "C unties the shoelace.": "untie", "picks up the cup": "pick up",
              "#C C washes the plate": "wash", "the the cup": "", "red cup on the table": "", "": ""}
-    for text, verb in cases.items():
-        assert cm.verb_of(text) == verb, text
-    # WordNet fixes what the suffix rules get wrong
     from egotraj_data.text import extract_verb
 
-    assert extract_verb("C focuses the camera.") == "focuse" and extract_verb("C unties the lace") == "unty"
+    for text, verb in cases.items():
+        assert cm.verb_of(text) == verb, text
+        if verb:
+            assert extract_verb(text) == verb, text  # the dataset's `verb` is lemmatised the same way
+
+
+def test_the_core_lemmatiser_agrees_with_nltk_morphy(wordnet):
+    """egotraj_data.text.verb_lemma (shipped WordNet 3.0 verb data) against nltk's WordNet on many forms."""
+    from egotraj_data.text import verb_lemma
+
+    forms = ["picks", "focuses", "unties", "carries", "dries", "has", "does", "goes", "is", "was", "took", "ran",
+             "lifted", "stirring", "shakes", "pours", "flips", "hands", "grabs", "places", "squeezes", "fixes",
+             "boxes", "mixes", "washes", "watches", "tries", "applies", "opens", "closes", "uses", "rinses"]
+    for w in forms:
+        assert verb_lemma(w) == wordnet.morphy(w, "v"), w
 
 
 def test_sim_v_is_the_glove_cosine_of_the_head_verbs(wordnet, glove):

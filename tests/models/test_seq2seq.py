@@ -57,7 +57,7 @@ def test_train_with_trainer_and_reload(recs, tmp_path):
 
 def test_two_parameter_groups():
     lin = torch.nn.ModuleDict({"language_model": torch.nn.Linear(2, 2), "projector": torch.nn.Linear(2, 2)})
-    groups = param_groups(lin, ("language_model",), 2e-5, 2e-4, 0.0)
+    groups = param_groups(lin, lambda n: n.startswith("language_model"), 2e-5, 2e-4, 0.0)
     assert [g["lr"] for g in groups] == [2e-5, 2e-4] and all(len(g["params"]) == 2 for g in groups)
 
 

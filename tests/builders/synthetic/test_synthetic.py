@@ -161,8 +161,6 @@ def test_depth_backprojects_onto_the_rendered_surface(tmp_path):
 
 
 def test_pure_translation_primitive_gives_that_translation():
-    start = motion._pose_on_table if hasattr(motion, "_pose_on_table") else None
-    assert start is None  # placement lives in world.py; the primitive is tested on its own here
     prim = motion.Primitive("push", np.array([0.02, 0.12, 0.0]), np.array([0.0, 0.0, 1.0]), 0.0, 0.0, np.zeros(3))
     P0 = G.se3(G.rpy_to_matrix(np.array([0, 0, 0.4])), np.array([0.1, 0.1, 0.0]))
     s = np.linspace(0, 1, 21)

@@ -1,4 +1,7 @@
-"""Depth backends: the sensor's depth, the synthetic oracle (exact or monocular-like), Depth Anything."""
+"""Stage 2b, depth per frame: the sensor's, the synthetic oracle (exact or monocular-like), Depth Anything.
+
+Every backend's ``estimate(clip)`` returns (T, H, W) float32 metres, NaN where there is no estimate.
+"""
 
 from __future__ import annotations
 
@@ -9,9 +12,10 @@ class SensorDepth:
     """Depth that came with the clip (``depth/``): metres, NaN where there is no measurement."""
 
     def __init__(self):
-        pass
+        """No parameters."""
 
     def estimate(self, clip) -> np.ndarray:
+        """The clip's depth; ``ValueError`` when it has none."""
         if clip.depth is None:
             raise ValueError(f"{clip.root}: depth backend 'sensor' needs depth/ frames; use depth_anything")
         return clip.depth
@@ -20,24 +24,27 @@ class SensorDepth:
 class OracleDepth:
     """Synthetic ground-truth depth, optionally with the monocular-like error model at ``noise_level``.
 
-    Reads ``clip.extras["gt_depth"]`` when a builder put the sidecar's depth there, else the clip's
-    own (exact) ``depth/``. ``noise_level=0.02`` is the benchmark's "noisy" setting.
+    Reads the synthetic truth's depth (``clip.truth.depth``) when the clip has it, else the clip's own
+    (exact, synthetic) ``depth/``. ``noise_level=0.02`` is the benchmark's "noisy" setting; the error of a
+    frame depends on ``seed`` and its source frame index only.
     """
 
     def __init__(self, *, noise_level: float = 0.0, seed: int = 0):
+        """``noise_level``: relative scale error of the monocular-like model (0 = exact); ``seed``: its seed."""
         self.noise_level, self.seed = float(noise_level), int(seed)
 
     def estimate(self, clip) -> np.ndarray:
+        """True depth, optionally with monocular-like error."""
         from egotraj_builders.synthetic.noise import MonocularDepthNoise
 
-        depth = clip.extras.get("gt_depth", clip.depth)
+        truth = clip.truth.depth if clip.truth is not None else None
+        depth = truth if truth is not None else clip.depth
         if depth is None:
             raise ValueError("depth backend 'oracle' needs the synthetic ground truth (depth/ or the sidecar)")
         if self.noise_level <= 0:
             return depth
         noise = MonocularDepthNoise(self.noise_level, depth.shape[1:], self.seed)
-        frames = clip.frames if clip.frames is not None else np.arange(len(depth))
-        out = np.stack([noise.apply(np.nan_to_num(d, nan=0.0), int(i)) for d, i in zip(depth, frames)])
+        out = np.stack([noise.apply(np.nan_to_num(d, nan=0.0), int(i)) for d, i in zip(depth, clip.frames)])
         out[out <= 0] = np.nan
         return out
 
@@ -53,6 +60,7 @@ class DepthAnythingDepth:
     """
 
     def __init__(self, *, model: str | None = None, device: str = "cpu", batch_size: int = 8):
+        """Check that a checkpoint is named (the weights are loaded on first use)."""
         if not model:
             raise ValueError("depth backend 'depth_anything' needs model=<path or Hub id of a metric "
                              "Depth Anything checkpoint> (set it in --backends or EGOTRAJ_DEPTH_MODEL)")
@@ -60,6 +68,7 @@ class DepthAnythingDepth:
         self._model = self._processor = None
 
     def _load(self):
+        """Processor and model, loaded once."""
         if self._model is None:
             from transformers import AutoImageProcessor, AutoModelForDepthEstimation
 
@@ -68,6 +77,7 @@ class DepthAnythingDepth:
         return self._model, self._processor
 
     def estimate(self, clip) -> np.ndarray:
+        """Metric depth of every frame, resized to the frames (bilinear)."""
         import torch
 
         model, proc = self._load()

@@ -53,8 +53,8 @@ def tiny_grounded_sam(tmp_path_factory):
 
 
 def test_grounded_sam_path_runs_and_picks_by_interaction_box(tiny_grounded_sam):
-    from egotraj_builders.backends.grounded_sam import GroundedSamSegmenter
-    from egotraj_builders.backends.segment import box_iou
+    from egotraj_builders.stages.grounded_sam import GroundedSamSegmenter
+    from egotraj_builders.stages.segment import box_iou
 
     seg = GroundedSamSegmenter(detector=str(tiny_grounded_sam / "gd"), segmenter=str(tiny_grounded_sam / "sam"),
                                box_threshold=0.0, text_threshold=0.0)
@@ -62,7 +62,7 @@ def test_grounded_sam_path_runs_and_picks_by_interaction_box(tiny_grounded_sam):
     boxes, scores = seg.detect(rgb[0], "mug")
     assert boxes.shape[1] == 4 and len(boxes) == len(scores) > 0
     target = boxes[-1].tolist()
-    clip = Clip(rgb, np.eye(3), meta={"object": "mug", "interaction_box": target})
+    clip = Clip.from_frames(rgb, np.eye(3), object_name="mug", interaction_box=tuple(target))
     out = seg.segment(clip)
     assert out.mask.shape == (96, 128) and out.mask.dtype == bool
     assert box_iou(out.box, target) == pytest.approx(1.0)  # the hand-object filter chose that candidate
@@ -70,14 +70,14 @@ def test_grounded_sam_path_runs_and_picks_by_interaction_box(tiny_grounded_sam):
 
 
 def test_grounded_sam_without_weights_says_what_to_supply():
-    from egotraj_builders.backends.grounded_sam import GroundedSamSegmenter
+    from egotraj_builders.stages.grounded_sam import GroundedSamSegmenter
 
     with pytest.raises(ValueError, match="needs detector=<Grounding DINO"):
         GroundedSamSegmenter()
 
 
 def test_depth_anything_path_gives_metric_depth_map(tmp_path):
-    from egotraj_builders.backends.depth import DepthAnythingDepth
+    from egotraj_builders.stages.depth import DepthAnythingDepth
     from transformers import DepthAnythingConfig, DepthAnythingForDepthEstimation, DPTImageProcessor
 
     cfg = DepthAnythingConfig(
@@ -91,7 +91,7 @@ def test_depth_anything_path_gives_metric_depth_map(tmp_path):
     DPTImageProcessor(size={"height": 56, "width": 56}, keep_aspect_ratio=False, ensure_multiple_of=14
                       ).save_pretrained(tmp_path / "da")
     rgb = (np.random.default_rng(0).random((3, 40, 60, 3)) * 255).astype(np.uint8)
-    depth = DepthAnythingDepth(model=str(tmp_path / "da"), batch_size=2).estimate(Clip(rgb, np.eye(3)))
+    depth = DepthAnythingDepth(model=str(tmp_path / "da"), batch_size=2).estimate(Clip.from_frames(rgb, np.eye(3)))
     assert depth.shape == (3, 40, 60) and depth.dtype == np.float32
     assert np.nanmax(depth) <= 5.0 + 1e-5
     with pytest.raises(ValueError, match="metric"):

@@ -1,7 +1,9 @@
-"""3D point tracking backends: a built-in CPU tracker (pyramidal Lucas-Kanade) and external tracks.
+"""Stage 2c, point tracking: a built-in CPU tracker (pyramidal Lucas-Kanade), external tracks, or none.
 
-Both return :class:`Tracks`: pixel positions ``uv`` (T, N, 2) and ``visible`` (T, N). Lifting to 3D
-with depth happens in the pipeline, so either backend works with any depth backend.
+Every backend's ``track(clip, mask, depth)`` returns :class:`Tracks`: pixel positions ``uv`` (T, N, 2) and
+``visible`` (T, N), optionally camera-frame points ``xyz``. Lifting pixels to 3D with depth happens in the
+motion stage, so any tracker works with any depth backend. ``none`` is for clips whose motion comes from
+given object poses.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import numpy as np
 @dataclass
 class Tracks:
     """Tracked points: ``uv`` (T, N, 2) pixels (NaN once lost), ``visible`` (T, N) bool, optional
-    ``xyz`` (T, N, 3) camera-frame points when the tracker gives 3D directly."""
+    ``xyz`` (T, N, 3) camera-frame points when the tracker gives 3D directly.
+    """
 
     uv: np.ndarray
     visible: np.ndarray
@@ -40,11 +43,13 @@ class LucasKanadeTracker:
     def __init__(self, *, max_points: int = 400, window: int = 21, levels: int = 3, fb_threshold: float = 0.5,
                  min_distance: int = 3, quality: float = 0.005, erode_px: int = 2, depth_jump: float = 0.03,
                  depth_window: int = 5):
+        """Corner and LK parameters (pixels), the depth-jump limit (metres) and its k x k median window."""
         self.max_points, self.window, self.levels = max_points, window, levels
         self.fb_threshold, self.min_distance, self.quality = fb_threshold, min_distance, quality
         self.erode_px, self.depth_jump, self.depth_window = erode_px, depth_jump, depth_window
 
     def seed_points(self, grey0: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """(N, 2) float32 pixels to track: corners in the eroded mask, topped up with a grid."""
         import cv2
 
         m = mask.astype(np.uint8)
@@ -60,9 +65,11 @@ class LucasKanadeTracker:
             pts = np.concatenate([pts, grid[: self.max_points - len(pts)]])
         return pts.astype(np.float32)
 
-    def track(self, rgb: np.ndarray, mask: np.ndarray, depth: np.ndarray | None = None) -> Tracks:
+    def track(self, clip, mask: np.ndarray, depth: np.ndarray | None = None) -> Tracks:
+        """Track the mask's points through ``clip.rgb`` frame to frame."""
         import cv2
 
+        rgb = clip.rgb
         T, H, W = rgb.shape[:3]
         greys = [_grey(f) for f in rgb]
         p = self.seed_points(greys[0], mask)
@@ -150,21 +157,45 @@ class ExternalTracks:
     """
 
     def __init__(self, *, path: str | None = None):
+        """``path``: the ``.npz`` (default ``CLIP_DIR/tracks.npz``)."""
         self.path = path
 
-    def track(self, rgb: np.ndarray, mask: np.ndarray, depth: np.ndarray | None = None, *,
-              root: Path | None = None) -> Tracks:
+    def track(self, clip, mask: np.ndarray, depth: np.ndarray | None = None) -> Tracks:
+        """The file's tracks; 3D tracks get their pixels by projection with ``clip.K``."""
+        from egotraj_data.geometry import project
+
+        root = clip.root
         path = Path(self.path) if self.path else (root / "tracks.npz" if root else None)
         if path is None or not path.exists():
             raise FileNotFoundError(f"{path}: external tracks not found (expected tracks.npz with 'tracks', 'visible')")
-        with np.load(path, allow_pickle=False) as z:
-            if "tracks" not in z or "visible" not in z:
-                raise ValueError(f"{path}: needs arrays 'tracks' and 'visible', has {sorted(z.files)}")
-            tr, vis = z["tracks"].astype(np.float64), z["visible"].astype(bool)
-        T = len(rgb)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "tracks" not in z or "visible" not in z:
+                    raise ValueError(f"{path}: needs arrays 'tracks' and 'visible', has {sorted(z.files)}")
+                tr, vis = z["tracks"], z["visible"]
+        except (OSError, ValueError, EOFError) as e:
+            msg = str(e) if str(e).startswith(str(path)) else f"{path}: cannot read tracks ({type(e).__name__}: {e})"
+            raise ValueError(msg) from None
+        if tr.dtype.kind not in "fiu" or vis.dtype.kind not in "biu":
+            raise ValueError(f"{path}: 'tracks' must be numeric and 'visible' boolean, got {tr.dtype} and {vis.dtype}")
+        tr, vis = tr.astype(np.float64), vis.astype(bool)
+        T = clip.n_frames
         if tr.ndim != 3 or tr.shape[0] != T or tr.shape[2] not in (2, 3) or vis.shape != tr.shape[:2]:
             raise ValueError(f"{path}: 'tracks' must be ({T}, N, 2|3) and 'visible' ({T}, N); "
                              f"got {tr.shape} and {vis.shape}")
-        if tr.shape[2] == 3:
-            return Tracks(np.full((*tr.shape[:2], 2), np.nan), vis, xyz=tr)
-        return Tracks(tr.astype(np.float32), vis)
+        if tr.shape[2] == 2:
+            return Tracks(tr.astype(np.float32), vis)
+        uv = project(tr, clip.K).astype(np.float32)
+        return Tracks(uv, vis & np.isfinite(uv).all(-1), xyz=tr)
+
+
+class NoTracks:
+    """No tracking (the motion comes from given object poses): zero points."""
+
+    def __init__(self):
+        """No parameters."""
+
+    def track(self, clip, mask: np.ndarray, depth: np.ndarray | None = None) -> Tracks:
+        """Empty tracks of shape (T, 0, 2)."""
+        T = clip.n_frames
+        return Tracks(np.zeros((T, 0, 2), np.float32), np.zeros((T, 0), bool))

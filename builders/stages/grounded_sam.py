@@ -1,8 +1,8 @@
 """Open-vocabulary segmentation: Grounding DINO boxes for the object name, SAM masks for each box.
 
 Among the candidates, the paper keeps the one with the highest IoU against the hand-interacted
-object box of a hand-object detector; give that box as ``interaction_box`` (``meta.json`` or a
-builder's extras). Without it, the detector's most confident box wins. The clip is dropped by
+object box of a hand-object detector; give that box as ``interaction_box`` (``meta.json`` or the
+builder's clip). Without it, the detector's most confident box wins. The clip is dropped by
 curation when the chosen candidate's detection score is under 0.3 (the paper's threshold).
 
 Users supply the weights (local paths or Hub ids, e.g. ``IDEA-Research/grounding-dino-tiny`` and
@@ -12,12 +12,22 @@ Users supply the weights (local paths or Hub ids, e.g. ``IDEA-Research/grounding
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.backends.segment import Segmentation, box_iou
+from egotraj_builders.stages.segment import Segmentation, box_iou
 
 
 class GroundedSamSegmenter:
+    """Grounding DINO boxes for the object's name, a SAM mask for the chosen box.
+
+    Args:
+        detector: local path or Hub id of a Grounding DINO checkpoint (``GroundingDinoForObjectDetection``).
+        segmenter: local path or Hub id of a SAM checkpoint (``SamModel``).
+        box_threshold, text_threshold: Grounding DINO's post-processing thresholds.
+        device: torch device.
+    """
+
     def __init__(self, *, detector: str | None = None, segmenter: str | None = None, box_threshold: float = 0.25,
                  text_threshold: float = 0.25, device: str = "cpu"):
+        """Check that both checkpoints are named (the weights are loaded on first use)."""
         if not detector or not segmenter:
             raise ValueError("segmentation 'grounded_sam' needs detector=<Grounding DINO path or Hub id> and "
                              "segmenter=<SAM path or Hub id> (set them in --backends)")
@@ -26,6 +36,7 @@ class GroundedSamSegmenter:
         self._models = None
 
     def _load(self):
+        """Processors and models, loaded once."""
         if self._models is None:
             from transformers import GroundingDinoForObjectDetection, GroundingDinoProcessor, SamModel, SamProcessor
 
@@ -62,14 +73,15 @@ class GroundedSamSegmenter:
         return m[:, 0].numpy().astype(bool)
 
     def segment(self, clip, object_name: str | None = None) -> Segmentation:
-        name = object_name or clip.meta.get("object")
+        """The best candidate's mask: the interaction box's best match, else the most confident detection."""
+        name = object_name or clip.object_name
         if not name:
             raise ValueError(f"{clip.root}: segmentation 'grounded_sam' needs the object name (--object)")
         image = clip.rgb[0]
         boxes, scores = self.detect(image, name)
         if not len(boxes):
             return Segmentation(np.zeros(image.shape[:2], bool), 0.0)
-        hand_box = clip.meta.get("interaction_box") or clip.extras.get("interaction_box")
+        hand_box = clip.interaction_box
         if hand_box is not None:
             best = int(np.argmax([box_iou(b, hand_box) for b in boxes]))
         else:

@@ -1,0 +1,267 @@
+"""Stage 4, rotation (and position) sequence: the object's rigid motion ``M(t)`` from frame 0 to frame t.
+
+``tracks`` (default) is the paper's SVD step made robust: tracked points lifted to 3D with the depth and
+carried into first-frame coordinates by the camera poses, a trimmed Kabsch fit per step (optionally PnP or
+a joint 2D + weak-depth fit), each refined against the first frame's object cloud by colored ICP with a
+Tukey kernel. ``given`` takes the motion from ground-truth object poses (HOT3D). Both return
+:class:`MotionFit`; the pipeline turns ``M(t)`` into positions ``M(t) c0`` (``c0`` the first-frame
+object centroid) and rotations ``R_M(t)``, all in first-frame camera coordinates (OpenCV axes, metres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from egotraj_builders.stages.clouds import make_cloud
+from egotraj_builders.stages.rotation import refine_against_first, robust_kabsch
+from egotraj_builders.stages.track import Tracks, median_depth, sample_depth, sample_depth_robust
+
+from egotraj_data.geometry import backproject_depth, backproject_pixels, se3_inverse, transform_points
+
+
+@dataclass
+class MotionInputs:
+    """What the motion stage reads besides the clip.
+
+    Attributes:
+        mask: (H, W) first-frame object mask. depth: (T, H, W) metres (calibrated).
+        tracks: the tracker's output. poses: (T, 4, 4) ``T_first_from_t``.
+        dynamic: (T, H, W) other moving pixels (hands) to keep out of the refinement targets, if known.
+        points, colors: (N, 3) first-frame object points (metres) and their RGB in [0, 1].
+    """
+
+    mask: np.ndarray
+    depth: np.ndarray
+    tracks: Tracks
+    poses: np.ndarray
+    dynamic: np.ndarray | None
+    points: np.ndarray
+    colors: np.ndarray
+
+
+@dataclass
+class MotionFit:
+    """``motions`` (T, 4, 4) with ``p(t) = M(t) p(0)`` (None when the fit could not start: ``drop`` says why),
+    per step ``track_kept`` (fraction of the first frame's tracked points), the number of first-frame points
+    ``n_points``, per-step ``quality`` arrays, and ``support`` (T,): the refinement fitness where a
+    refinement against the first frame was accepted (what pins a step whose tracks were lost), or None.
+    """
+
+    motions: np.ndarray | None
+    track_kept: np.ndarray
+    n_points: int
+    quality: dict = field(default_factory=dict)
+    support: np.ndarray | None = None
+    drop: str | None = None
+
+
+def lift_tracks(tracks: Tracks, depth: np.ndarray, K: np.ndarray, poses: np.ndarray,
+                k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 3) tracked points in first-frame coordinates and (T, N) validity (depth: k x k median if k > 1)."""
+    T, N = tracks.visible.shape
+    xyz = np.full((T, N, 3), np.nan)
+    for t in range(T):
+        if tracks.xyz is not None:
+            cam = tracks.xyz[t]
+        else:
+            uv = np.nan_to_num(tracks.uv[t])
+            z = sample_depth_robust(depth[t], uv, k) if k > 1 else sample_depth(depth[t], uv)
+            cam = backproject_pixels(uv, z, K)
+        xyz[t] = transform_points(poses[t], cam)
+    ok = tracks.visible & np.isfinite(xyz).all(-1)
+    return xyz, ok
+
+
+def pnp_step(X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray, pose_t: np.ndarray,
+             init: np.ndarray) -> np.ndarray:
+    """M(t) from first-frame 3D points and their 2D tracks at t (PnP, RANSAC then LM), given T_first_from_t.
+
+    Frame t's depth is not used, so its (correlated) error cannot tilt the estimate.
+    """
+    import cv2
+
+    if sel.sum() < 6:
+        return init
+    G0 = np.linalg.inv(pose_t) @ init  # object (first-frame coordinates) -> camera t
+    rvec, _ = cv2.Rodrigues(G0[:3, :3])
+    tvec = G0[:3, 3].reshape(3, 1)
+    obj = np.ascontiguousarray(X0[sel], dtype=np.float64)
+    img = np.ascontiguousarray(uv[sel], dtype=np.float64)
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, K, None, rvec.copy(), tvec.copy(), useExtrinsicGuess=True,
+                                            iterationsCount=100, reprojectionError=2.0, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok or inl is None or len(inl) < 6:
+        return init
+    inl = inl.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
+    G = np.eye(4)
+    G[:3, :3] = cv2.Rodrigues(rvec)[0]
+    G[:3, 3] = tvec.ravel()
+    return pose_t @ G
+
+
+def joint_step(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma: float = 0.5) -> np.ndarray:
+    """M(t) minimising reprojection error of the 2D tracks plus a weak depth term (robust, LM).
+
+    Residuals per point: (projection - track) / ``px_sigma`` in pixels, and (z - depth_t) /
+    (``rel_sigma`` z): the image fixes rotation and lateral motion precisely, depth only what the
+    image cannot see (motion along the ray), so correlated depth error tilts the estimate far less.
+    """
+    from scipy.optimize import least_squares
+
+    from egotraj_data.geometry import convert_rotation, se3
+
+    if sel.sum() < 6:
+        return init
+    X = X0[sel]
+    obs = uv[sel].astype(np.float64)
+    z_obs = sample_depth(depth_t, obs)
+    G0 = np.linalg.inv(pose_t) @ init
+
+    def pose(x):
+        return se3(convert_rotation(x[:3], "rotvec", "matrix") @ G0[:3, :3], G0[:3, 3] + x[3:])
+
+    def resid(x):
+        G = pose(x)
+        q = X @ G[:3, :3].T + G[:3, 3]
+        z = np.maximum(q[:, 2], 1e-3)
+        r2 = np.stack([K[0, 0] * q[:, 0] / z + K[0, 2] - obs[:, 0], K[1, 1] * q[:, 1] / z + K[1, 2] - obs[:, 1]], 1)
+        rz = np.where(np.isfinite(z_obs), (z - np.nan_to_num(z_obs)) / (rel_sigma * z), 0.0)
+        return np.concatenate([(r2 / px_sigma).ravel(), rz])
+
+    sol = least_squares(resid, np.zeros(6), loss="soft_l1", f_scale=2.0, max_nfev=50)
+    return pose_t @ pose(sol.x)
+
+
+def _near(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    if not len(points):
+        return np.zeros(0, bool)
+    d, _ = cKDTree(ref).query(points, k=1, distance_upper_bound=radius)
+    return np.isfinite(d)
+
+
+class TrackedMotion:
+    """Motion from tracked points, each step refined against the first frame's object cloud.
+
+    Args:
+        motion_init: per-step fit: ``kabsch`` (3D tracks), ``pnp`` or ``joint`` (2D tracks + weak depth).
+        depth_rel_sigma: ``joint``: the relative depth error assumed.
+        depth_window: > 1: tracked points and refinement targets read a k x k NaN-aware median of depth.
+        refine: refine each step by colored ICP against the first frame's object cloud.
+        refine_voxel: voxel (m) of the first-frame object cloud for the refinement.
+        refine_lambda: colored ICP's weight of geometry against colour (Open3D's default 0.968).
+        refine_max_dist: correspondence distance (m) of the refinement.
+        refine_max_rmse: a refinement is kept only if its inlier RMSE (m) is below this ...
+        refine_min_fitness: ... and its fitness (share of the source within ``refine_max_dist``) above this.
+        window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
+    """
+
+    def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
+                 depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003,
+                 refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
+                 refine_min_fitness: float = 0.3, window_margin_px: int = 15):
+        """Keep the parameters."""
+        self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
+        self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
+        self.refine_max_dist, self.refine_max_rmse = refine_max_dist, refine_max_rmse
+        self.refine_min_fitness, self.window_margin_px = refine_min_fitness, window_margin_px
+
+    def fit(self, clip, x: MotionInputs) -> MotionFit:
+        """Lift the tracks, fit every step, refine it; ``drop`` when fewer than 3 points have depth at t=0."""
+        xyz, ok = lift_tracks(x.tracks, x.depth, clip.K, x.poses, self.depth_window)
+        n0 = int(ok[0].sum())
+        kept = (ok & ok[0]).sum(1) / max(1, n0)  # of the first frame's tracked points with depth
+        if len(x.points) < 4 or n0 < 3:
+            return MotionFit(None, kept, n0, drop=f"only {n0} tracked points with depth")
+        source = make_cloud(x.points, x.colors, voxel=self.refine_voxel, normal_radius=3 * self.refine_max_dist)
+        M, qual = self.fit_steps(clip, x, xyz, ok, source)
+        support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0)  # what pins each step to frame 0
+        return MotionFit(M, kept, n0, qual, support)
+
+    def fit_steps(self, clip, x: MotionInputs, xyz: np.ndarray, ok: np.ndarray, source) -> tuple[np.ndarray, dict]:
+        """Rigid motions M(t) (T, 4, 4), each refined against the first-frame object cloud ``source``.
+
+        Quality per step: ``refine_fitness`` / ``refine_rmse`` of the colored-ICP refinement (0 / NaN where
+        none ran) and ``refined`` (1 where the refinement was accepted and sets M(t); step 0 is the identity).
+        """
+        T = len(xyz)
+        M = np.tile(np.eye(4), (T, 1, 1))
+        fit_q, rmse_q, refined = np.zeros(T), np.full(T, np.nan), np.zeros(T)
+        fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
+        for t in range(1, T):
+            init = self._initial(clip, x, xyz, ok, M[t - 1], t)
+            if not self.refine:
+                keep = ok[0] & ok[t]
+                tracked = self.motion_init == "kabsch" and keep.sum() >= 3
+                M[t] = robust_kabsch(xyz[0, keep], xyz[t, keep])[0] if tracked else init
+                continue
+            M[t], fit_q[t], rmse_q[t] = self._refine(clip, x, source, init, t)
+            if fit_q[t] < self.refine_min_fitness or not rmse_q[t] <= self.refine_max_rmse:  # trust only a tight fit
+                M[t] = init
+            else:
+                refined[t] = 1.0
+        return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined}
+
+    def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
+        """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""
+        both = ok[t] & ok[t - 1]
+        init = robust_kabsch(xyz[t - 1, both], xyz[t, both])[0] @ previous if both.sum() >= 3 else previous
+        uv, vis = x.tracks.uv, x.tracks.visible
+        if self.motion_init == "pnp":
+            init = pnp_step(xyz[0], uv[t], ok[0] & vis[t], clip.K, x.poses[t], init)
+        elif self.motion_init == "joint":
+            init = joint_step(xyz[0], uv[t], x.depth[t], ok[0] & vis[t], clip.K, x.poses[t], init,
+                              self.depth_rel_sigma)
+        return init
+
+    def _refine(self, clip, x: MotionInputs, source, init: np.ndarray, t: int) -> tuple[np.ndarray, float, float]:
+        """Colored ICP of the first-frame cloud onto frame t's points in a window around the prediction."""
+        src_pts = np.asarray(source.points)
+        H, W = x.depth.shape[1:]
+        pred = transform_points(init, src_pts)
+        cam = transform_points(np.linalg.inv(x.poses[t]), pred)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u = clip.K[0, 0] * cam[:, 0] / cam[:, 2] + clip.K[0, 2]
+            v = clip.K[1, 1] * cam[:, 1] / cam[:, 2] + clip.K[1, 2]
+        good = np.isfinite(u) & np.isfinite(v)
+        if good.sum() < 3:
+            return init, 0.0, float("nan")
+        m = self.window_margin_px
+        x1, x2 = int(max(0, u[good].min() - m)), int(min(W, u[good].max() + m + 1))
+        y1, y2 = int(max(0, v[good].min() - m)), int(min(H, v[good].max() + m + 1))
+        win = np.zeros((H, W), bool)
+        win[y1:y2, x1:x2] = True
+        if x.dynamic is not None:
+            win &= ~x.dynamic[t]
+        crop = x.depth[t, y1:y2, x1:x2]
+        if self.depth_window > 1:
+            crop = median_depth(crop, self.depth_window)
+        full = np.full(x.depth.shape[1:], np.nan, dtype=np.float32)
+        full[y1:y2, x1:x2] = crop
+        pts, valid = backproject_depth(np.where(win, full, np.nan), clip.K)
+        tgt = transform_points(x.poses[t], pts[valid])
+        rgb = clip.rgb[t][valid].astype(np.float64) / 255.0
+        near = _near(tgt, pred, 2.0 * self.refine_max_dist)
+        return refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
+                                    lambda_geometric=self.refine_lambda)
+
+
+class GivenObjectPoses:
+    """Motion from ground-truth object poses (``clip.object_poses``, HOT3D): ``M(t) = O(t) O(0)⁻¹``."""
+
+    def __init__(self):
+        """No parameters."""
+
+    def fit(self, clip, x: MotionInputs) -> MotionFit:
+        """The poses' relative motion; every step counts as tracked."""
+        if clip.object_poses is None:
+            raise ValueError("motion 'given' needs object poses (HOT3D ground truth, object_poses.json)")
+        O = np.asarray(clip.object_poses, float)
+        M = O @ se3_inverse(O[0])
+        T = len(M)
+        if len(x.points) < 4:
+            return MotionFit(None, np.ones(T), len(x.points), drop=f"only {len(x.points)} object pixels with depth")
+        return MotionFit(M, np.ones(T), len(x.points))

@@ -1,0 +1,32 @@
+"""Raw synthetic roots in the Ego-Exo4D / HOT3D layouts and a dataset built from them (shared, built once)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+SMALL = dict(width=128, height=128, actions=2, spacing_s=4.5)
+
+
+@pytest.fixture(scope="session")
+def raw(tmp_path_factory):
+    pytest.importorskip("open3d", reason="install egotraj[build]")
+    from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d
+    from egotraj_builders.synthetic.hot3d_layout import write_hot3d
+    from egotraj_builders.synthetic.world import TakeConfig
+
+    root = tmp_path_factory.mktemp("raw")
+    cfg = TakeConfig(**SMALL)
+    write_egoexo4d(root / "ee", 3, seed=3, config=cfg, progress=False)
+    write_hot3d(root / "h", 1, seed=3, config=replace(cfg, actions=1), progress=False)
+    return root
+
+
+@pytest.fixture(scope="session")
+def dataset(raw, tmp_path_factory):
+    from egotraj_builders.build import BuildConfig, build
+
+    out = tmp_path_factory.mktemp("ds") / "egotraj"
+    summary = build(out, egoexo4d=raw / "ee", hot3d=raw / "h", cfg=BuildConfig(shard_maxcount=2))
+    return out, summary

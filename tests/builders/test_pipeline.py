@@ -1,0 +1,135 @@
+"""The extraction pipeline on a synthetic clip directory: accuracy against truth, given poses, the CLI."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d", reason="install egotraj[build]")
+cv2 = pytest.importorskip("cv2", reason="install egotraj[build]")
+
+from egotraj_builders.clip_dir import read_clip  # noqa: E402
+from egotraj_builders.config import load_config  # noqa: E402
+from egotraj_builders.pipeline import StageError, extract  # noqa: E402
+from egotraj_builders.synthetic.clip_layout import write_clip  # noqa: E402
+from egotraj_builders.synthetic.world import TakeConfig  # noqa: E402
+
+from egotraj_data import geometry as G  # noqa: E402
+from egotraj_data.cli import main  # noqa: E402
+
+CFG = TakeConfig(width=224, height=224)
+
+
+@pytest.fixture(scope="module")
+def clip_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("clip")
+    write_clip(d, seed=2, config=CFG, progress=False)
+    return d
+
+
+def errors(res, gt):
+    ade = np.linalg.norm(res.positions - np.asarray(gt["positions"]), axis=1).mean()
+    gd = np.degrees(G.geodesic_angle(G.rotvec_to_matrix(res.rotvecs), G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))))
+    cam = np.linalg.norm(res.camera_poses[:, :3, 3] - np.asarray(gt["camera_poses"])[:, :3, 3], axis=1).mean()
+    return ade, gd.mean(), cam
+
+
+def test_extract_given_cameras_and_end_to_end_within_targets(clip_dir):
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    clip = read_clip(clip_dir)
+    res = extract(clip, load_config())
+    assert res.dropped is None
+    ade, gd, cam = errors(res, gt)
+    assert ade < 0.015 and gd < 2.0 and cam < 0.01
+    assert res.quality["depth_scale"] == "first"  # registered poses share the depth's scale
+    res = extract(replace(clip, T_world_camera=np.asarray(gt["camera_poses"])),
+                  load_config("egotraj", {"camera": {"backend": "given"}}))
+    ade, gd, _ = errors(res, gt)
+    assert ade < 0.005 and gd < 2.0
+    assert res.init_bbox.shape == (8, 3) and res.points.shape == (8192, 6)
+    np.testing.assert_allclose(res.rotvecs[0], 0, atol=1e-9)
+    assert np.all(res.quality["track_kept"] <= 1) and res.quality["track_kept"][0] == 1
+    assert res.calibration.plane is not None and res.quality["depth_calibrated"].shape == (len(res.positions),)
+    assert res.quality["depth_scale"] == "photometric"  # given poses are metric: the plane's distance is measured
+    assert abs(res.calibration.photometric["change"]) < 0.003  # exact depth: the measured plane agrees with it
+    assert set(res.timings) == {"describe", "rigidity", "localize", "segment", "depth", "track", "camera",
+                                "calibrate", "motion"}
+
+
+def test_trajectory_from_given_object_poses_equals_the_truth(clip_dir):
+    """The HOT3D path: camera and object poses given, no tracking; the result is the truth to float error."""
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    clip = replace(read_clip(clip_dir), T_world_camera=np.asarray(gt["T_world_camera"]),
+                   T_world_object=np.asarray(gt["T_world_object"]))
+    cfg = load_config("egotraj", {"track": "none", "camera": "given", "calibrate": "none", "motion": "given"})
+    res = extract(clip, cfg)
+    assert res.dropped is None
+    np.testing.assert_allclose(res.camera_poses, np.asarray(gt["camera_poses"]), atol=1e-9)
+    np.testing.assert_allclose(res.rotvecs, np.asarray(gt["rotvecs"]), atol=1e-7)
+    # the centroid is that of the object pixels with depth, the truth's of the visible points: same here
+    np.testing.assert_allclose(res.positions, np.asarray(gt["positions"]), atol=2e-4)
+
+
+def test_localisation_cuts_the_clip_and_rebases_the_poses(clip_dir):
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    inst = np.stack([cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                     for p in sorted((clip_dir / "ground_truth" / "instances").glob("*.png"))])
+    masks = inst == gt["object_instance_id"]  # per-frame masks, so the cut clip has its first frame's
+    clip = replace(read_clip(clip_dir), T_world_camera=np.asarray(gt["camera_poses"]), masks=masks)
+    t = clip.times
+    cfg = load_config("egotraj", {"camera": "given", "localize": {"backend": "window", "params": {"half_width": 0.3}}})
+    res = extract(replace(clip, timestamp=float(t[len(t) // 2])), cfg)
+    T = len(res.positions)
+    assert T < clip.n_frames and res.clip.frames[0] > 0 and len(res.clip.times) == T
+    np.testing.assert_allclose(res.camera_poses[0], np.eye(4), atol=1e-12)
+    k = int(res.clip.frames[0])
+    P = np.asarray(gt["camera_poses"])
+    np.testing.assert_allclose(res.camera_poses, np.linalg.inv(P[k]) @ P[k : k + T], atol=1e-9)
+
+
+def test_cli_extract_writes_the_contract(clip_dir, tmp_path):
+    out = tmp_path / "traj.json"
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    (tmp_path / "poses.json").write_text(json.dumps(gt["camera_poses"]))
+    assert main(["extract", str(clip_dir), "--out", str(out), "--camera-poses", str(tmp_path / "poses.json")]) == 0
+    doc = json.loads(out.read_text())
+    T = len(gt["positions"])
+    assert np.shape(doc["positions"]) == (T, 3) and np.shape(doc["quaternions"]) == (T, 4)
+    assert np.shape(doc["camera_poses"]) == (T, 4, 4) and np.shape(doc["init_bbox"]) == (8, 3)
+    assert len(doc["frames"]) == T and {"reg_fitness", "reg_rmse", "track_kept"} <= set(doc["quality"])
+    assert doc["backends"]["camera"] == "given" and doc["action"] == gt["text"]
+    np.testing.assert_allclose(doc["times"], np.arange(T) / 20.0)
+
+
+def test_external_tracks_adapter(clip_dir, tmp_path):
+    d = tmp_path / "c"
+    shutil.copytree(clip_dir, d)
+    gt = json.loads((d / "ground_truth.json").read_text())
+    clip = read_clip(d)
+    pts, valid = G.backproject_depth(clip.depth[0], clip.K)
+    P0 = pts[clip.mask & valid][::5]
+    M = np.asarray(gt["T_world_object"]) @ np.linalg.inv(np.asarray(gt["T_world_object"])[0])
+    Tc = np.asarray(gt["T_world_camera"])
+    world0 = G.transform_points(Tc[0], P0)
+    cam_t = np.stack([G.transform_points(np.linalg.inv(Tc[t]) @ M[t], world0) for t in range(len(M))])
+    np.savez(d / "tracks.npz", tracks=cam_t, visible=np.ones(cam_t.shape[:2], bool))
+    res = extract(read_clip(d), load_config("egotraj", {"track": {"backend": "external"}}))
+    ade, gd, _ = errors(res, gt)
+    assert ade < 0.01 and gd < 2.0
+
+
+def test_non_rigid_objects_are_dropped_before_any_image_work(clip_dir):
+    clip = replace(read_clip(clip_dir), action="C folds the towel on the table.", object_name=None)
+    res = extract(clip, load_config())
+    assert res.dropped.stage == "rigidity" and res.object_name == "towel"
+    assert "segment" not in res.timings
+
+
+def test_a_failing_stage_is_named(clip_dir):
+    with pytest.raises(StageError, match=r"^camera \(given\): .*needs camera poses") as e:
+        extract(read_clip(clip_dir), load_config("egotraj", {"camera": "given"}))
+    assert e.value.stage == "camera (given)"
