@@ -62,9 +62,10 @@ demo: venv
 	$(VENV)/bin/egotraj synth egoexo4d --out demo_raw/egoexo4d --takes 6 --size 224 --seed 0 --threads 2
 	$(VENV)/bin/egotraj synth hot3d --out demo_raw/hot3d --clips 4 --size 224 --seed 0 --threads 2
 	$(VENV)/bin/egotraj build all --egoexo4d demo_raw/egoexo4d --hot3d demo_raw/hot3d --out egotraj --workers 2 --shard-size 50
-	$(PY) -c "from datasets import load_dataset; print(load_dataset('egotraj', download_mode='force_redownload'))"
+	$(PY) -c "from datasets import load_dataset; print(load_dataset('egotraj', download_mode='force_redownload')); \
+	  print(load_dataset('egotraj', 'trajectories', data_dir='trajectories', download_mode='force_redownload'))"
 	$(VENV)/bin/egotraj stats egotraj
-	$(VENV)/bin/egotraj viz egotraj --out egotraj/plots/viz_test0.png \
+	$(VENV)/bin/egotraj viz egotraj --out egotraj/plots/viz_test0.png --video egotraj/plots/viz_test0.gif \
 	  --key $$($(PY) -c "import egotraj_data; print(egotraj_data.load('egotraj', split='test')[0]['key'])")
 
 bench: venv

@@ -1,6 +1,7 @@
 """Loading throughput: samples/s through ``egotraj_data.load`` (Arrow), ``streaming=True`` and
 ``webdataset_pipeline``, against the bare cost of decoding the same members (bytes already in memory),
-single process and with a 2-worker DataLoader, for full samples and for trajectory-only fields.
+single process and with a 2-worker DataLoader, for full samples and for trajectory-only fields, and
+through the Parquet ``trajectories`` config (map-style, batched and streaming, 1 process and 2 workers).
 
 Writes a synthetic 2,000-sample dataset (448² JPEG, 448² 16-bit PNG depth, (8192, 6) cloud, (20, .)
 trajectories) with the real shard writer, then measures. Run: ``python benchmarks/loader.py [--n 2000]``.
@@ -23,9 +24,10 @@ def make_dataset(root: Path, n: int) -> None:
     import cv2
     import webdataset as wds
     from egotraj_builders.card import write_card
-    from egotraj_builders.stats import write_manifest
+    from egotraj_builders.parquet import write_trajectories
 
     from egotraj_data.records import encode_member, to_sample
+    from egotraj_data.shards import write_manifest
 
     rng = np.random.default_rng(0)
     base = (rng.random((56, 56, 3)) * 255).astype(np.uint8)
@@ -52,8 +54,10 @@ def make_dataset(root: Path, n: int) -> None:
             s = to_sample(rec)
             sink.write({k: (v if k == "__key__" else encode_member(k, v)) for k, v in s.items()})
     size = sum(p.stat().st_size for p in (root / "data").glob("*.tar"))
+    splits = {"train": {"num_examples": n, "num_bytes": size}}
+    trajectories = write_trajectories(root, splits)
     write_manifest(root)
-    write_card(root, {"train": {"num_examples": n, "num_bytes": size}})
+    write_card(root, splits, trajectories)
 
 
 def bare_samples(root: Path, traj_only: bool):
@@ -110,6 +114,39 @@ class _Wds(__import__("torch").utils.data.IterableDataset):
         yield from egotraj_data.webdataset_pipeline(self.root, split="train", verify_checksums=False, fields=fields)
 
 
+def _from_row(row):
+    from egotraj_data.records import from_row
+
+    return from_row(row)
+
+
+def parquet_rows(root: Path, n: int, bare: dict[int, float]) -> list[tuple]:
+    """The ``trajectories`` config: map-style per sample and batched, streaming, with 0 and 2 workers.
+
+    Ratios are to the trajectory-only bare decode of the same worker count (the WebDataset members'
+    floor): the Parquet config decodes no ``.npy`` or JSON at all, so it can beat that floor.
+    """
+    import torch
+
+    import egotraj_data
+
+    out = []
+    ds = egotraj_data.load(root, split="train", config="trajectories")
+    for workers in (0, 2):
+        out.append(("parquet map", workers, bare[workers], rate(lambda: loader(ds, workers, False), n), float("nan")))
+    t0 = time.perf_counter()
+    for i in range(0, n, 64):
+        ds.batch(i, min(n, i + 64))
+    out.append(("parquet batched(64)", 0, bare[0], n / (time.perf_counter() - t0), float("nan")))
+    for workers in (0, 2):
+        s = egotraj_data.load(root, split="train", config="trajectories", streaming=True)
+        def it(s=s, workers=workers):
+            return torch.utils.data.DataLoader(s.hf, batch_size=None, num_workers=workers, collate_fn=_from_row)
+
+        out.append(("parquet streaming", workers, bare[workers], rate(it, n), float("nan")))
+    return out
+
+
 def main() -> None:
     import egotraj_data
 
@@ -140,6 +177,7 @@ def main() -> None:
         s = egotraj_data.load(root, split="train", streaming=True, fields=TRAJ if traj_only else None)
         one_proc_bare = next(r[2] for r in rows if r[0] == kind and r[1] == 0)
         rows.append((kind + " streaming", 0, one_proc_bare, rate(lambda: iter(s), n), float("nan")))
+    rows += parquet_rows(root, n, {wk: b for kind, wk, b, *_ in rows if kind == "traj-only"})
     print(f"{n} samples, samples/s (ratio to bare decode in the same configuration)")
     print(f"{'fields':<22}{'workers':>8}{'bare':>9}{'load()':>16}{'webdataset':>16}")
     for kind, wk, b, a, w in rows:

@@ -90,6 +90,8 @@ class Clip:
         box: a prompt box ``[x1, y1, x2, y2]`` (pixels) around the object in the first frame.
         interaction_box: a hand-object detector's box of the interacted object in the first frame.
         root: the directory the clip came from, for messages and side files.
+        key: the sample key the clip becomes (``egotraj_data`` key rules), when it comes from a build.
+        take: the take (Ego-Exo4D take uid, HOT3D sequence) the clip is cut from.
         truth: synthetic ground truth (oracle backends only).
     """
 
@@ -109,6 +111,8 @@ class Clip:
     box: tuple[float, float, float, float] | None = None
     interaction_box: tuple[float, float, float, float] | None = None
     root: Path | None = None
+    key: str | None = None
+    take: str | None = None
     truth: Truth | None = field(default=None, repr=False)
 
     @classmethod

@@ -6,7 +6,8 @@ Layout of ``CLIP_DIR``:
 - ``depth/000000.png`` (uint16 millimetres) or ``.npy`` (float32 metres), optional, one per frame;
 - ``intrinsics.json``: ``fx, fy, cx, cy, width, height`` (pixels, pinhole, undistorted);
 - ``meta.json``: ``fps`` (required, Hz), optional ``action``, ``object``, ``box`` / ``interaction_box``
-  ``[x1, y1, x2, y2]`` (pixels), ``timestamp`` (s), and free provenance keys (``key``, ``take``, ...);
+  ``[x1, y1, x2, y2]`` (pixels), ``timestamp`` (s), ``key`` (the sample key) and ``take``, and free
+  provenance keys (``source``, ``split``, ...);
 - ``mask.png``: first-frame object mask (non-zero = object), optional;
 - ``frames.json``: ``{"frames": [...], "times": [...]}``, each step's source frame index and time (s), optional
   (default ``0..T-1`` and ``i / fps``);
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from egotraj_builders.clip import Clip, ClipError
+from egotraj_builders.readers.common import read_json
 
 from egotraj_data.conventions import DEPTH_SCALE_MM
 from egotraj_data.geometry import intrinsics_matrix, se3_problems
@@ -38,16 +40,11 @@ PRINCIPAL_POINT_SLACK = 0.25
 POSE_ROTATION_TOL = 1e-3
 POSE_MAX_TRANSLATION_M = 100.0
 _META_TYPES = {"fps": (int, float), "action": (str,), "object": (str,), "timestamp": (int, float),
-               "box": (list,), "interaction_box": (list,)}
+               "box": (list,), "interaction_box": (list,), "key": (str,), "take": (str,)}
 
 
 def _read_json(path: Path, what: str):
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ClipError(f"{path}: missing ({what})") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ClipError(f"{path}: not valid JSON ({type(e).__name__}: {e})") from None
+    return read_json(path, what, error=ClipError)
 
 
 def _number(v) -> bool:
@@ -217,7 +214,8 @@ def read_clip(root: str | Path, *, camera_poses: str | Path | None = None) -> Cl
     return Clip(np.stack(rgb), K, times, frames, float(meta["fps"]), depth=depth, mask=mask, T_world_camera=poses,
                 T_world_object=obj, action=meta.get("action") or "", object_name=meta.get("object"),
                 timestamp=meta.get("timestamp"), box=_box(meta.get("box")),
-                interaction_box=_box(meta.get("interaction_box")), root=root)
+                interaction_box=_box(meta.get("interaction_box")), root=root, key=meta.get("key"),
+                take=meta.get("take"))
 
 
 def _box(v) -> tuple[float, float, float, float] | None:
@@ -283,6 +281,7 @@ def write_clip_dir(out: str | Path, clip: Clip, meta: dict | None = None, *, ima
     w, h = clip.size
     files = {"intrinsics.json": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "width": w, "height": h},
              "meta.json": {**(meta or {}), "fps": clip.fps, "action": clip.action, "object": clip.object_name,
+                           "key": clip.key or (meta or {}).get("key"), "take": clip.take or (meta or {}).get("take"),
                            "timestamp": clip.timestamp, "box": None if clip.box is None else list(clip.box),
                            "interaction_box": None if clip.interaction_box is None else list(clip.interaction_box)},
              "frames.json": {"frames": clip.frames.tolist(), "times": clip.times.tolist()}}

@@ -8,7 +8,8 @@ from __future__ import annotations
 from egotraj_data.errors import MissingExtraError
 
 
-def run_ray(fn, tasks, root: str, work: str, cfg, workers: int):
+def run_ray(fn, args: list[tuple], workers: int):
+    """Yield ``fn(*a)`` for every ``a`` in ``args`` as the Ray tasks finish (one CPU each)."""
     try:
         import ray
     except ImportError as e:
@@ -19,7 +20,7 @@ def run_ray(fn, tasks, root: str, work: str, cfg, workers: int):
         started = True
     try:
         remote = ray.remote(num_cpus=1)(fn)
-        pending = [remote.remote(t, root, work, cfg) for t in tasks]
+        pending = [remote.remote(*a) for a in args]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             yield ray.get(ready[0])

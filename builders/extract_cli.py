@@ -22,18 +22,16 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def _auto_overrides(clip) -> dict:
-    """Backends the inputs call for: no mask -> GrabCut (a box) or Grounded-SAM, no depth -> Depth Anything,
+    """The backends that ``egotraj extract``'s inputs call for.
+
+    Backends the inputs call for: no mask -> GrabCut (a box) or Grounded-SAM, no depth -> Depth Anything,
     camera poses -> given, object poses -> the motion from them.
     """
     over: dict = {}
     if clip.mask is None:
-        if clip.box is not None:
-            over["segment"] = {"backend": "grabcut"}
-        else:
-            over["segment"] = {"backend": "grounded_sam", "params": {
-                "detector": os.environ.get("EGOTRAJ_DETECTOR_MODEL"), "segmenter": os.environ.get("EGOTRAJ_SAM_MODEL")}}
+        over["segment"] = {"backend": "grabcut" if clip.box is not None else "grounded_sam"}
     if clip.depth is None:
-        over["depth"] = {"backend": "depth_anything", "params": {"model": os.environ.get("EGOTRAJ_DEPTH_MODEL")}}
+        over["depth"] = {"backend": "depth_anything"}
     if clip.camera_poses is not None:
         over["camera"] = {"backend": "given"}
     if clip.object_poses is not None:
@@ -49,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     import open3d as o3d
     from egotraj_builders.clip_dir import read_clip
     from egotraj_builders.config import load_config, read_overrides
+    from egotraj_builders.model_refs import with_env_defaults
     from egotraj_builders.pipeline import extract
 
     o3d.utility.set_max_threads(1)  # deterministic results (threaded reductions are not)
@@ -58,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
     over = _auto_overrides(clip)
     if args.backends:
         over.update(read_overrides(args.backends))
+    over = with_env_defaults(over)
     cfg = load_config(args.preset, over)
     res = extract(clip, cfg)
     out = args.out or args.clip_dir / "trajectory.json"

@@ -1,4 +1,6 @@
-"""An OpenAI-compatible chat client for temporal localisation, object names and rigidity, and HOT3D
+"""An OpenAI-compatible chat client with the paper's appendix prompts.
+
+An OpenAI-compatible chat client for temporal localisation, object names and rigidity, and HOT3D
 descriptions, with the paper's appendix prompts.
 
 Configuration from the environment: ``EGOTRAJ_LLM_BASE_URL`` (or ``OPENAI_BASE_URL``, default
@@ -62,6 +64,7 @@ class ChatClient:
 
     @classmethod
     def from_env(cls, *, model: str | None = None, base_url: str | None = None, cache_dir: str | None = None):
+        """A client from ``EGOTRAJ_LLM_API_KEY`` / ``EGOTRAJ_LLM_BASE_URL`` (or the ``OPENAI_*`` names)."""
         key = os.environ.get("EGOTRAJ_LLM_API_KEY") or os.environ.get("OPENAI_API_KEY")
         url = base_url or os.environ.get("EGOTRAJ_LLM_BASE_URL") or os.environ.get("OPENAI_BASE_URL")
         if not key and not url:
@@ -159,7 +162,9 @@ def _image_part(rgb: np.ndarray) -> dict:
 
 
 def _indexed_frames(frames, header: str, max_frames: int) -> tuple[np.ndarray, list[dict]]:
-    """Up to ``max_frames`` evenly spaced frames with their index drawn on them, as message content after
+    """Frames sampled for a vision prompt.
+
+    Up to ``max_frames`` evenly spaced frames with their index drawn on them, as message content after
     ``header``; returns the picked frame indices too.
     """
     pick = np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int)

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -24,6 +25,8 @@ from egotraj_builders.stages.rotation import minimal_bbox
 
 from egotraj_data.errors import EgoTrajError
 from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, transform_points
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
 
 class StageError(EgoTrajError, RuntimeError):
@@ -89,8 +92,8 @@ def _stage(res: Extraction, name: str, cfg: PipelineConfig | None = None):
         raise
     except Exception as e:
         backend = f" ({getattr(cfg, name).backend})" if cfg is not None and hasattr(cfg, name) else ""
-        raise StageError(f"{name}{backend}", f"{type(e).__name__}: {e}" if not isinstance(e, EgoTrajError)
-                         else str(e)) from e
+        msg = _ANSI.sub("", str(e)).strip()  # Open3D colours its errors
+        raise StageError(f"{name}{backend}", msg if isinstance(e, EgoTrajError) else f"{type(e).__name__}: {msg}") from e
     finally:
         res.timings[name] = res.timings.get(name, 0.0) + time.perf_counter() - t0
 

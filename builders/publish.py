@@ -8,11 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-ALLOW = ["README.md", "data/*.tar", "stats.json", "manifest.json", "plots/*.png"]
+ALLOW = ["README.md", "data/*.tar", "trajectories/*.parquet", "stats.json", "manifest.json", "plots/*.png"]
 
 
 def publish(dataset: str | Path, repo_id: str, *, private: bool = False, endpoint: str | None = None,
             token: str | None = None, commit_message: str = "Upload EgoTraj") -> str:
+    """Verify ``dataset`` (manifest, checksums, card) and upload it to the Hub dataset ``repo_id``; returns its URL."""
     from huggingface_hub import HfApi
 
     from egotraj_data.loading import verify

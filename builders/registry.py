@@ -147,6 +147,7 @@ LOCALIZE = Registry("localize", {
     "llm": f"{_S}.localize:LLMLocalizer",
     "oracle": f"{_S}.localize:OracleLocalizer",
     "description": f"{_S}.localize:DescribedSpan",
+    "precomputed": f"{_S}.precomputed:PrecomputedSpan",
 })
 RIGIDITY = Registry("rigidity", {
     "lexicon": f"{_S}.rigidity:LexiconRigidity",
@@ -157,11 +158,13 @@ SEGMENT = Registry("segment", {
     "oracle": f"{_S}.segment:OracleSegmenter",
     "grabcut": f"{_S}.segment:GrabCutSegmenter",
     "grounded_sam": f"{_S}.grounded_sam:GroundedSamSegmenter",
+    "precomputed": f"{_S}.precomputed:PrecomputedMask",
 })
 DEPTH = Registry("depth", {
     "sensor": f"{_S}.depth:SensorDepth",
     "oracle": f"{_S}.depth:OracleDepth",
     "depth_anything": f"{_S}.depth:DepthAnythingDepth",
+    "precomputed": f"{_S}.precomputed:PrecomputedDepth",
 })
 TRACK = Registry("track", {
     "lk": f"{_S}.track:LucasKanadeTracker",

@@ -1,4 +1,6 @@
-"""Dataset statistics: ``stats.json`` (per-dimension, the tokenizer's bounds come from it),
+"""Dataset statistics, manifest, tables and plots.
+
+Dataset statistics: ``stats.json`` (per-dimension, the tokenizer's bounds come from it),
 ``manifest.json`` (sha256 per shard), the paper's Tab. 1 and Tab. 6, and the appendix plots.
 """
 
@@ -37,6 +39,7 @@ def _dim_stats(a: np.ndarray) -> dict:
 
 
 def compute_stats(records: list[dict]) -> dict:
+    """Per split, per-dimension mean, std, min, max and ``QUANTILES`` of positions, rotations, 6D poses, lengths."""
     stats: dict = {"splits": {}}
     for split in sorted({r["split"] for r in records}):
         rs = [r for r in records if r["split"] == split]
@@ -51,6 +54,7 @@ def compute_stats(records: list[dict]) -> dict:
 
 
 def write_stats(root: Path) -> dict:
+    """Write ``stats.json`` of the dataset at ``root`` and return it."""
     records = read_trajectories(root)
     stats = compute_stats(records) if records else {"splits": {}}
     stats["sources"] = {"synthetic_sidecar": any("oracle" in b for b in stats.get("backends", []))}
@@ -82,6 +86,7 @@ def table6(records: list[dict]) -> dict:
 
 
 def format_tables(records: list[dict]) -> str:
+    """Tab. 1 and Tab. 6 as aligned text."""
     lines = ["Tab. 1 (per split)", f"{'split':<12}{'#AD':>8}{'#Verb':>8}{'#Object':>9}{'#Traj':>8}"]
     for split in ("train", "validation", "test"):
         rs = [r for r in records if r["split"] == split]

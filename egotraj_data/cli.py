@@ -19,7 +19,9 @@ from egotraj_data.errors import EgoTrajError
 
 @dataclass(frozen=True)
 class Command:
-    """A subcommand: ``target`` is ``"module:function"`` of a function ``(args) -> int``; ``add_args``
+    """A subcommand of ``egotraj``.
+
+    A subcommand: ``target`` is ``"module:function"`` of a function ``(args) -> int``; ``add_args``
     is ``"module:function"`` that fills the subparser (kept light: it must not import heavy deps).
     """
 
@@ -39,6 +41,11 @@ COMMANDS: tuple[Command, ...] = (
             "egotraj_builders.extract_cli:run", "egotraj_builders.extract_cli:add_args", extra="build"),
     Command("build", "build the dataset from raw Ego-Exo4D / HOT3D (resumable, parallel)",
             "egotraj_builders.dataset_cli:run_build", "egotraj_builders.dataset_cli:args_build", extra="build"),
+    Command("clips", "write every window a build would process as a clip directory (upright, poses, times)",
+            "egotraj_builders.clips_cli:run", "egotraj_builders.clips_cli:add_args", extra="build"),
+    Command("precompute", "run the model stages (depth, masks, spans) once and store them for later builds",
+            "egotraj_builders.clips_cli:run_precompute", "egotraj_builders.clips_cli:add_precompute_args",
+            extra="build"),
     Command("stats", "print the dataset's Tab. 1 / Tab. 6 statistics and write the plots",
             "egotraj_builders.dataset_cli:run_stats", "egotraj_builders.dataset_cli:args_stats", extra="build"),
     Command("viz", "draw a sample's trajectory as 3D boxes on its first frame",
@@ -57,11 +64,13 @@ COMMANDS: tuple[Command, ...] = (
 
 
 def args_schema(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``egotraj schema``."""
     p.add_argument("--format", choices=("markdown", "yaml", "json"), default="markdown",
                    help="output format (default: markdown)")
 
 
 def run_schema(args: argparse.Namespace) -> int:
+    """Print the sample schema."""
     from egotraj_data import schema
 
     out = {"markdown": schema.table_markdown, "yaml": schema.table_yaml, "json": schema.table_json}[args.format]()
@@ -75,6 +84,7 @@ def _resolve(spec: str) -> Callable:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``egotraj`` parser with every registered subcommand."""
     parser = argparse.ArgumentParser(
         prog="egotraj",
         description="EgoTraj: 6DoF object manipulation trajectories from egocentric video.",
@@ -100,6 +110,7 @@ def _missing_extra(cmd: Command, err: ImportError) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``egotraj``; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
     cmd: Command | None = getattr(args, "_command", None)

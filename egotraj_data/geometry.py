@@ -315,7 +315,8 @@ def kabsch(
     ``H = Σ w (src - c_src)(dst - c_dst)ᵀ = U Σ Vᵀ``, ``R = V diag(1, 1, det(V Uᵀ)) Uᵀ`` (reflection fix).
 
     Args:
-        src, dst: (..., N, 3) corresponding points.
+        src: (..., N, 3) points.
+        dst: (..., N, 3) the corresponding points.
         weights: optional (..., N) non-negative weights.
         with_scale: also fit an isotropic scale (Umeyama); otherwise ``s = 1``.
 

@@ -1,4 +1,6 @@
-"""Loading the EgoTraj dataset: ``load`` (Hugging Face ``datasets``) and ``webdataset_pipeline`` (plain
+"""Loading the EgoTraj dataset.
+
+Loading the EgoTraj dataset: ``load`` (Hugging Face ``datasets``) and ``webdataset_pipeline`` (plain
 WebDataset for PyTorch). Both verify the manifest's checksums and member names first, and return
 records in the schema's types (arrays as numpy, images decoded, scalars flattened from ``meta.json``).
 """
@@ -10,8 +12,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from egotraj_data.records import from_sample
-from egotraj_data.shards import ShardError, iter_samples, scan_member_names, sha256_file
+import numpy as np
+
+from egotraj_data.layout import DATA_DIR, PARQUET_DIR, load_dataset_kwargs
+from egotraj_data.records import from_row, from_sample
+from egotraj_data.schema import FIELDS, FIELDS_BY_NAME, TRAJECTORY_CONFIG, member_name, trajectory_fields
+from egotraj_data.shards import MANIFEST, ShardError, iter_samples, scan_samples, sha256_file
+
+#: the members every sample must have (the schema's required fields)
+REQUIRED_MEMBERS = tuple(dict.fromkeys(member_name(f) for f in FIELDS if f.required and f.name != "key"))
 
 SPLIT_ALIASES = {"val": "validation", "valid": "validation"}
 
@@ -27,6 +36,7 @@ def resolve(name_or_path: str | os.PathLike, *, revision: str | None = None) -> 
 
 
 def shard_paths(root: Path, split: str) -> list[Path]:
+    """The shards of ``split`` under ``root/data``, sorted."""
     split = SPLIT_ALIASES.get(split, split)
     paths = sorted((root / "data").glob(f"{split}-*.tar"))
     if not paths:
@@ -34,80 +44,219 @@ def shard_paths(root: Path, split: str) -> list[Path]:
     return paths
 
 
-def verify(root: Path, split: str | None = None) -> None:
-    """Check shard checksums against ``manifest.json`` and every member name; raise ShardError naming the shard."""
-    man_path = root / "manifest.json"
-    manifest = json.loads(man_path.read_text()) if man_path.exists() else None
-    shards: list[Path] = []
-    for s in [split] if split else ["train", "validation", "test"]:
-        shards += sorted((root / "data").glob(f"{SPLIT_ALIASES.get(s, s)}-*.tar"))
-    for p in shards:
-        rel = p.relative_to(root).as_posix()
-        if manifest is not None:
-            want = manifest.get("files", {}).get(rel, {}).get("sha256")
-            if want is None:
-                raise ShardError(f"{p}: not listed in {man_path}")
-            if sha256_file(p) != want:
-                raise ShardError(f"{p}: sha256 does not match {man_path} (corrupt or modified shard)")
-        scan_member_names(p)
+def read_manifest(root: Path) -> dict:
+    """``root/manifest.json`` checked: ``{"files": {relative path: {"sha256": hex, ...}}}``; ShardError naming it."""
+    path = root / MANIFEST
+    try:
+        man = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ShardError(f"{path}: missing, so the shards cannot be verified; rebuild or re-download the dataset, "
+                         "or load with verify_checksums=False to skip the check") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ShardError(f"{path}: not a valid manifest ({type(e).__name__}: {e})") from None
+    files = man.get("files") if isinstance(man, dict) else None
+    if not isinstance(files, dict) or not all(isinstance(v, dict) and isinstance(v.get("sha256"), str)
+                                              for v in files.values()):
+        raise ShardError(f"{path}: not a valid manifest (needs 'files': {{path: {{'sha256': ...}}}})")
+    return man
+
+
+def _checked_files(root: Path, manifest: dict, folder: str, splits: list[str], suffix: str) -> list[Path]:
+    """A config's files of ``splits``, each listed in the manifest with a matching sha256, none missing."""
+    files = [p for s in splits for p in sorted((root / folder).glob(f"{s}-*{suffix}"))]
+    listed = {k for k in manifest["files"] if any(k.startswith(f"{folder}/{s}-") for s in splits)}
+    missing = sorted(listed - {p.relative_to(root).as_posix() for p in files})
+    if missing:
+        raise ShardError(f"{root / missing[0]}: listed in {root / MANIFEST} but missing")
+    for p in files:
+        want = manifest["files"].get(p.relative_to(root).as_posix(), {}).get("sha256")
+        if want is None:
+            raise ShardError(f"{p}: not listed in {root / MANIFEST} (a stray or copied file?)")
+        if sha256_file(p) != want:
+            raise ShardError(f"{p}: sha256 does not match {root / MANIFEST} (corrupt or modified file)")
+    return files
+
+
+def verify(root: Path, split: str | None = None, config: str = "default") -> None:
+    """Check a config's files against ``manifest.json`` and their contents; raise ShardError naming what is wrong.
+
+    Every file of the split(s) must be listed with its sha256 and every listed file present; no key may
+    appear twice. Shards: member names must be safe and every sample carry the schema's required members.
+    Parquet files (``config="trajectories"``): the columns must be the schema's trajectory fields.
+    """
+    manifest = read_manifest(root)
+    splits = [SPLIT_ALIASES.get(split, split)] if split else ["train", "validation", "test"]
+    keys: dict[str, Path] = {}
+
+    def unique(key: str, p: Path) -> None:
+        if key in keys:
+            raise ShardError(f"{p}: sample key {key!r} is also in {keys[key]}")
+        keys[key] = p
+
+    if config == TRAJECTORY_CONFIG:
+        import pyarrow.parquet as pq
+
+        want = [f.name for f in trajectory_fields()]
+        for p in _checked_files(root, manifest, PARQUET_DIR, splits, ".parquet"):
+            if pq.read_schema(p).names != want:
+                raise ShardError(f"{p}: columns {pq.read_schema(p).names} are not the schema's {want}")
+            for key in pq.read_table(p, columns=["key"]).column("key").to_pylist():
+                unique(key, p)
+        return
+    for p in _checked_files(root, manifest, DATA_DIR, splits, ".tar"):
+        for key, members in scan_samples(p).items():
+            unique(key, p)
+            absent = [m for m in REQUIRED_MEMBERS if m not in members]
+            if absent:
+                raise ShardError(f"{p}: sample {key!r} lacks member(s) {absent} (a stray member, or a damaged shard)")
+
+
+def _unverified(root: Path) -> None:
+    import warnings
+
+    warnings.warn(f"{root}: loading without checking the shards against manifest.json (verify_checksums=False)",
+                  stacklevel=3)
+
+
+def _is_list(t) -> bool:
+    import pyarrow as pa
+
+    return pa.types.is_list(t) or pa.types.is_large_list(t) or pa.types.is_fixed_size_list(t)
+
+
+def _list_column(c) -> list[Any]:
+    """An Arrow list column (no nulls) -> one ndarray per row, nested fixed sizes as trailing dimensions."""
+    import pyarrow as pa
+
+    if pa.types.is_fixed_size_list(c.type):
+        offsets = np.arange(len(c) + 1) * c.type.list_size
+    else:
+        offsets = c.offsets.to_numpy()
+        offsets = offsets - offsets[0]  # a slice's offsets start where the slice does
+    flat, dims = c.flatten(), []
+    while _is_list(flat.type):
+        if pa.types.is_fixed_size_list(flat.type):
+            dims.append(flat.type.list_size)
+        else:  # a variable-size inner list: one size for every row, or no common shape
+            sizes = np.diff(flat.offsets.to_numpy())
+            if not len(sizes) or (sizes != sizes[0]).any():
+                return [np.asarray(v) for v in c.to_pylist()]
+            dims.append(int(sizes[0]))
+        flat = flat.flatten()
+    values, inner = flat.to_numpy(zero_copy_only=False), int(np.prod(dims, dtype=int))
+    return [values[offsets[j] * inner:offsets[j + 1] * inner].reshape(-1, *dims) for j in range(len(c))]
+
+
+def _plain(table):
+    """The table with ``datasets``' Array2D / Array3D extension columns as their storage (nested lists).
+
+    Zero-copy; the extension arrays' own conversions cost ~0.7 ms a row.
+    """
+    import pyarrow as pa
+
+    if not any(isinstance(t, pa.ExtensionType) for t in table.schema.types):
+        return table
+    cols = [pa.chunked_array([ch.storage for ch in c.chunks], type=c.type.storage_type)
+            if isinstance(c.type, pa.ExtensionType) else c for c in table.columns]
+    return pa.table(cols, names=table.column_names)
+
+
+def _arrow_rows(table, large: frozenset[str] = frozenset()) -> list[dict[str, Any]]:
+    """An Arrow table -> one ``{column: value}`` per row.
+
+    One row: Python values (nested lists for small arrays, which the record converters make arrays of
+    the schema's dtype), ndarrays for the ``large`` columns. More rows: converted a column at a time,
+    arrays as ndarrays in the stored dtype (``datasets``' numpy formatter would cast float64 to float32).
+    Nulls are ``None``.
+    """
+    table = _plain(table)
+    n, columns = table.num_rows, {}
+    if n == 1:  # one to_pylist of the small columns costs less than converting column by column
+        small = [c for c in table.column_names if c not in large]
+        columns = {k: [v] for k, v in table.select(small).to_pylist()[0].items()}
+    for name in table.column_names:
+        if name in columns:
+            continue
+        c = table.column(name)
+        c = c.chunk(0) if c.num_chunks == 1 else c.combine_chunks()
+        if _is_list(c.type) and not c.null_count:
+            columns[name] = _list_column(c)
+        elif _is_list(c.type):
+            columns[name] = [None if v is None else np.asarray(v) for v in c.to_pylist()]
+        else:
+            columns[name] = c.to_pylist()
+    return [{name: values[j] for name, values in columns.items()} for j in range(n)]
+
+
+def _large_columns(table, limit: int = 1024) -> frozenset[str]:
+    """List columns whose first row holds more than ``limit`` values (cheaper as ndarrays than as lists)."""
+    out = set()
+    for name in table.column_names:
+        c = table.column(name).slice(0, 1)
+        if not _is_list(c.type):
+            continue
+        c = c.combine_chunks()
+        while _is_list(c.type):
+            c = c.flatten()
+        if len(c) > limit:
+            out.add(name)
+    return frozenset(out)
 
 
 class EgoTrajDataset:
     """Map-style view over a ``datasets`` split that returns schema records (numpy arrays, decoded images).
 
     ``columns`` limits what is read (e.g. ``["positions", "rotvecs", "quaternions"]`` for trajectory-only
-    work); :meth:`batch` reads many rows at once, which is much faster for small fields.
+    work); :meth:`batch` reads many rows at once, which is much faster for small fields. ``convert`` turns a
+    row into a record: :func:`~egotraj_data.records.from_sample` for the WebDataset config, ``from_row``
+    for the ``trajectories`` config.
     """
 
-    def __init__(self, hf_dataset, *, decode_images: bool = True):
+    def __init__(self, hf_dataset, *, decode_images: bool = True, convert=None):
         self.hf = hf_dataset
         self.decode_images = decode_images
+        self.convert = convert
+        self._table = None  # the Arrow table with plain list columns, made on first use
+        self._large: frozenset[str] = frozenset()
+
+    def _record(self, row: dict[str, Any]) -> dict[str, Any]:
+        return self.convert(row) if self.convert else from_sample(row, decode_images=self.decode_images)
+
+    def __getstate__(self) -> dict[str, Any]:  # workers rebuild the plain table from the memory-mapped one
+        return {**self.__dict__, "_table": None}
 
     def __len__(self) -> int:
         return len(self.hf)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        return from_sample(self._row(int(i)), decode_images=self.decode_images)
+        return self._record(self._row(int(i)))
 
     def _row(self, i: int) -> dict[str, Any]:
         """One row straight from the Arrow table (3x cheaper than ``datasets``' numpy formatter)."""
-        import pyarrow as pa
-
         table = getattr(self.hf.data, "table", None)
         if table is None or self.hf._indices is not None:  # a shuffled / selected view: the general path
             return self.hf[i]
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} rows")
-        r = table.slice(i % len(self), 1)
-        out: dict[str, Any] = {}
-        for name in r.column_names:
-            c = r.column(name)
-            c = c.chunk(0) if c.num_chunks == 1 else c.combine_chunks()
-            if c.null_count:
-                out[name] = None
-            elif isinstance(c.type, pa.ExtensionType):  # Array2D / Array3D
-                out[name] = c.to_numpy()[0]
-            elif pa.types.is_list(c.type) or pa.types.is_large_list(c.type):
-                out[name] = c.flatten().to_numpy(zero_copy_only=False)
-            else:
-                out[name] = c[0].as_py()
-        return out
+        if self._table is None:
+            self._table = _plain(table)
+            self._large = _large_columns(self._table)
+        return _arrow_rows(self._table.slice(i % len(self), 1), self._large)[0]
 
     def __iter__(self):
         for i in range(len(self)):
             yield self[i]
 
     def batch(self, start: int, stop: int) -> list[dict[str, Any]]:
-        rows = self.hf[start:stop]
-        n = len(next(iter(rows.values())))
-        return [from_sample({k: v[j] for k, v in rows.items()}, decode_images=self.decode_images) for j in range(n)]
+        """Records ``start:stop`` decoded, read as one Arrow slice (no per-row formatting, dtypes kept)."""
+        table = self.hf.with_format("arrow")[start:stop]
+        return [self._record(row) for row in _arrow_rows(table)]
 
     def select_columns(self, fields: list[str]) -> EgoTrajDataset:
-        from egotraj_data.schema import FIELDS_BY_NAME, META_MEMBER, member_name
-
-        cols = {"__key__"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}
-        keep = [c for c in self.hf.column_names if c in cols or (c == META_MEMBER and META_MEMBER in cols)]
-        return EgoTrajDataset(self.hf.select_columns(keep), decode_images=self.decode_images)
+        """The dataset with only these schema fields (and the key)."""
+        keep = _columns_for(fields, self.convert is from_row)
+        return EgoTrajDataset(self.hf.select_columns([c for c in self.hf.column_names if c in keep]),
+                              decode_images=self.decode_images, convert=self.convert)
 
 
 def _cache_dir(root: Path) -> str | None:
@@ -137,35 +286,44 @@ def _hf_image_bytes(ds):
     return ds
 
 
-def load(name_or_path: str | os.PathLike, split: str | None = None, *, streaming: bool = False,
-         verify_checksums: bool = True, decode_images: bool = True, revision: str | None = None,
-         fields: list[str] | None = None):
+def load(name_or_path: str | os.PathLike, split: str | None = None, *, config: str = "default",
+         streaming: bool = False, verify_checksums: bool = True, decode_images: bool = True,
+         revision: str | None = None, fields: list[str] | None = None):
     """Load EgoTraj (a local directory or a Hub repo id) with ``datasets``; records in schema types.
 
     Returns an :class:`EgoTrajDataset` (map-style) or, with ``streaming=True``, an iterable of
-    records. ``split=None`` returns a dict of splits. ``fields`` restricts the columns read (and
-    decoded), e.g. ``["positions", "rotvecs", "quaternions"]`` for trajectory-only work.
+    records. ``split=None`` returns a dict of splits. ``config``: ``"default"`` (WebDataset shards, every
+    field) or ``"trajectories"`` (Parquet, every field but the images and the cloud: the fast path for
+    trajectory-only work). ``fields`` restricts the columns read (and decoded), e.g.
+    ``["positions", "rotvecs", "quaternions"]``.
     """
     import datasets
 
+    if config not in ("default", TRAJECTORY_CONFIG):
+        raise ValueError(f"unknown config {config!r}; EgoTraj has 'default' and '{TRAJECTORY_CONFIG}'")
     root = resolve(name_or_path, revision=revision)
-    if verify_checksums:
-        verify(root, SPLIT_ALIASES.get(split, split) if split else None)
     split = SPLIT_ALIASES.get(split, split) if split else None
-    ds = datasets.load_dataset(str(root), split=split, streaming=streaming, cache_dir=_cache_dir(root))
-    keep = _members_for(fields)
+    if verify_checksums:
+        verify(root, split, config)
+    else:
+        _unverified(root)
+    ds = datasets.load_dataset(str(root), config, split=split, streaming=streaming, cache_dir=_cache_dir(root),
+                               **load_dataset_kwargs(config))
+    keep = None if fields is None else _columns_for(fields, config == TRAJECTORY_CONFIG)
+    convert = from_row if config == TRAJECTORY_CONFIG else None
     if split is None:
-        return {k: _wrap(v, streaming, decode_images, keep) for k, v in ds.items()}
-    return _wrap(ds, streaming, decode_images, keep)
+        return {k: _wrap(v, streaming, decode_images, keep, convert) for k, v in ds.items()}
+    return _wrap(ds, streaming, decode_images, keep, convert)
 
 
-def _wrap(ds, streaming: bool, decode_images: bool, keep: set[str] | None = None):
+def _wrap(ds, streaming: bool, decode_images: bool, keep: set[str] | None, convert):
     if keep is not None:
-        ds = ds.select_columns([c for c in ds.column_names if c in keep or c == "meta.json"])
-    ds = _hf_image_bytes(ds)
+        ds = ds.select_columns([c for c in ds.column_names if c in keep])
+    if convert is None:
+        ds = _hf_image_bytes(ds)
     if streaming:
-        return EgoTrajStream(ds, decode_images=decode_images)
-    return EgoTrajDataset(ds.with_format("numpy"), decode_images=decode_images)
+        return EgoTrajStream(ds, decode_images=decode_images, convert=convert)
+    return EgoTrajDataset(ds.with_format("numpy"), decode_images=decode_images, convert=convert)
 
 
 class EgoTrajStream:
@@ -174,26 +332,33 @@ class EgoTrajStream:
     ``.hf`` is the underlying ``IterableDataset`` (for ``shuffle``, ``shard`` and friends).
     """
 
-    def __init__(self, hf_iterable, *, decode_images: bool = True):
+    def __init__(self, hf_iterable, *, decode_images: bool = True, convert=None):
         self.hf = hf_iterable
         self.decode_images = decode_images
+        self.convert = convert
 
     def __iter__(self):
         for row in self.hf:
-            yield from_sample(row, decode_images=self.decode_images)
+            yield self.convert(row) if self.convert else from_sample(row, decode_images=self.decode_images)
 
     def shuffle(self, seed: int = 0, buffer_size: int = 1000) -> EgoTrajStream:
-        return EgoTrajStream(self.hf.shuffle(seed=seed, buffer_size=buffer_size), decode_images=self.decode_images)
+        """The stream shuffled in a buffer of ``buffer_size`` samples."""
+        return EgoTrajStream(self.hf.shuffle(seed=seed, buffer_size=buffer_size), decode_images=self.decode_images,
+                             convert=self.convert)
 
 
-def _members_for(fields: list[str] | None) -> set[str] | None:
-    if fields is None:
-        return None
-    from egotraj_data.schema import FIELDS_BY_NAME, member_name
-
+def _columns_for(fields: list[str], trajectories: bool) -> set[str]:
+    """The columns that hold ``fields``: field names in the ``trajectories`` config, else member names."""
     unknown = [f for f in fields if f not in FIELDS_BY_NAME]
     if unknown:
         raise KeyError(f"unknown field(s) {unknown}; see `egotraj schema`")
+    if trajectories:
+        names = {f.name for f in trajectory_fields()}
+        absent = [f for f in fields if f not in names]
+        if absent:
+            raise KeyError(f"field(s) {absent} are not in the '{TRAJECTORY_CONFIG}' config (images and the "
+                           "cloud are in the default config)")
+        return {"key", *fields}
     return {"__key__", "meta.json"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}  # scalars are cheap
 
 
@@ -213,6 +378,8 @@ def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *
     root = resolve(name_or_path)
     if verify_checksums:
         verify(root, SPLIT_ALIASES.get(split, split))
+    else:
+        _unverified(root)
     urls = [str(p) for p in shard_paths(root, split)]
 
     def expand(src):
@@ -225,7 +392,7 @@ def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *
     stages += [wds.split_by_node, wds.split_by_worker, expand]
     if shuffle:
         stages.append(wds.shuffle(int(shuffle) if shuffle is not True else 1000, seed=seed))
-    keep = _members_for(fields)
+    keep = None if fields is None else _columns_for(fields, False)
 
     def decode(src):  # a plain generator: wds.map would copy __key__ back into the record
         for s in src:

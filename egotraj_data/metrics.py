@@ -134,10 +134,14 @@ def geodesic_distance(
     """Geodesic rotation distance ``arccos((tr(R*ᵀR) - 1) / 2)`` averaged over steps.
 
     Args:
-        pred, gt: (B, T, D) where the rotation is columns ``3:6`` (``rotation="rotvec"`` or ``"rpy"``),
+        pred: (B, T, D) where the rotation is columns ``3:6`` (``rotation="rotvec"`` or ``"rpy"``),
             ``3:7`` (``"quat"``, scalar-last); or (B, T, 3) / (B, T, 4) arrays holding only rotations
-            (detected by the width).
+            (detected by the width); or a length-B sequence of (T_i, D) arrays.
+        gt: the ground truth, shaped as ``pred``.
+        rotation: the rotation parameterisation, ``"rotvec"``, ``"rpy"`` or ``"quat"``.
         degrees: report degrees instead of radians.
+        reduce: the mean over instances (else the (B,) per-instance values).
+        on_invalid: ``"raise"`` on an invalid (None) prediction, or ``"ignore"`` it (left out of the mean).
     """
     width = {"rotvec": 3, "rpy": 3, "quat": 4}[rotation]
 
@@ -157,7 +161,10 @@ def best_of_n(samples, gt, *, metric: str = "ade", reduce: bool = True, **kw):
     Args:
         samples: (B, N, T, D) array, or a length-B sequence of length-N sequences of (T_i, D) arrays
             (``None`` for an invalid sample: it never wins).
+        gt: length-B ground truths, (T_i, D) each.
         metric: ``"ade"``, ``"fde"`` or ``"gd"``.
+        reduce: the mean over instances (else the (B,) per-instance values).
+        **kw: passed to the metric (e.g. ``rotation`` for ``"gd"``).
     """
     fn = {"ade": ade, "fde": fde, "gd": geodesic_distance}[metric]
     gts = [np.asarray(g) for g in gt]

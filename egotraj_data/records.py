@@ -42,6 +42,7 @@ def to_sample(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def npy_bytes(a: np.ndarray) -> bytes:
+    """``a`` as ``.npy`` bytes (no pickle)."""
     buf = io.BytesIO()
     np.save(buf, a, allow_pickle=False)
     return buf.getvalue()
@@ -84,6 +85,12 @@ def from_sample(sample: dict[str, Any], *, decode_images: bool = True) -> dict[s
     """Shard members (bytes, or already-decoded values from ``datasets``) -> a record in schema types."""
     rec: dict[str, Any] = {"key": sample.get("__key__")}
     meta = sample.get(META_MEMBER)
+    if meta is None:
+        from egotraj_data.errors import SchemaError
+
+        where = f"{sample.get('__url__', 'shard')}: sample {rec['key']!r}"
+        raise SchemaError([(META_MEMBER, "missing (a stray member without the sample's other members?)")],
+                          where=where)
     if isinstance(meta, (bytes, bytearray)):
         meta = json.loads(meta)
     for k, v in (meta or {}).items():  # numpy-formatted datasets give 0-d arrays: back to Python scalars
@@ -106,4 +113,69 @@ def from_sample(sample: dict[str, Any], *, decode_images: bool = True) -> dict[s
         else:  # a PIL image from datasets
             arr = np.asarray(v)
             rec[f.name] = arr > 0 if f.name == "mask" else arr
+    return rec
+
+
+# ------------------------------------------------------------------ the trajectories config (flat columns)
+def _nested_column(values: list, field, typ):
+    """A pyarrow column of nested lists (``typ``) from per-row arrays of the field's shape (None = null)."""
+    import pyarrow as pa
+
+    dtype = _NPY_DTYPES[field.name]
+    arrays = [None if v is None else np.asarray(v, dtype=dtype) for v in values]
+    flat = [a.reshape(-1) for a in arrays if a is not None]
+    col = pa.array(np.concatenate(flat) if flat else np.zeros(0, dtype), type=pa.from_numpy_dtype(dtype))
+    for d in reversed(field.shape[1:]):
+        col = pa.FixedSizeListArray.from_arrays(col, d)
+    mask = pa.array([a is None for a in arrays]) if any(a is None for a in arrays) else None
+    if isinstance(field.shape[0], int):
+        col = pa.FixedSizeListArray.from_arrays(col, field.shape[0], mask=mask)
+    else:
+        offsets = np.concatenate([[0], np.cumsum([0 if a is None else len(a) for a in arrays])]).astype(np.int32)
+        col = pa.ListArray.from_arrays(pa.array(offsets), col, mask=mask)
+    return col.cast(typ)
+
+
+def to_columns(records: list[dict[str, Any]], schema=None):
+    """Records -> a ``pyarrow.Table`` of the ``trajectories`` config (a column per trajectory field).
+
+    ``schema`` defaults to ``hf_trajectory_features().arrow_schema`` (with the ``datasets`` features in its
+    metadata, so any Parquet reader that knows ``datasets`` gets the types back).
+    """
+    import pyarrow as pa
+
+    from egotraj_data.schema import hf_trajectory_features, trajectory_fields
+
+    schema = schema if schema is not None else hf_trajectory_features().arrow_schema
+    cols = []
+    for f in trajectory_fields():
+        typ = schema.field(f.name).type
+        vals = [r.get(f.name) for r in records]
+        cols.append(pa.array([_py(v) for v in vals], type=typ) if f.is_scalar else _nested_column(vals, f, typ))
+    return pa.Table.from_arrays(cols, schema=schema)
+
+
+def _as_array(v: Any, dtype: np.dtype) -> np.ndarray:
+    """Nested lists, or the object arrays of arrays ``datasets``' numpy formatter gives for them -> ndarray."""
+    if isinstance(v, np.ndarray) and v.dtype == object:
+        return np.stack([_as_array(x, dtype) for x in v]) if len(v) else np.zeros(0, dtype)
+    if isinstance(v, list) and v and isinstance(v[0], np.ndarray):
+        return np.stack([np.asarray(x, dtype=dtype) for x in v])
+    return np.asarray(v, dtype=dtype)
+
+
+def from_row(row: dict[str, Any]) -> dict[str, Any]:
+    """A ``trajectories`` row (Python lists, numpy arrays or Arrow-derived values) -> a record in schema types."""
+    from egotraj_data.schema import trajectory_fields
+
+    rec: dict[str, Any] = {}
+    for f in trajectory_fields():
+        v = row.get(f.name)
+        if v is None:
+            continue
+        if f.is_scalar:
+            rec[f.name] = v.item() if isinstance(v, (np.ndarray, np.generic)) and np.ndim(v) == 0 else v
+        else:
+            a = _as_array(v, _NPY_DTYPES[f.name])
+            rec[f.name] = a.reshape(-1, *f.shape[1:]) if a.size == 0 else a
     return rec

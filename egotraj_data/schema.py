@@ -1,13 +1,14 @@
 """The EgoTraj sample schema: one declarative table of fields, and everything derived from it.
 
-From :data:`FIELDS` (and nothing else) come the Hugging Face ``datasets.Features``
-(:func:`hf_features`), the card's YAML ``dataset_info.features`` (:func:`card_features_yaml`),
-the record validator (:func:`validate`), the WebDataset member names (:func:`member_name`) and the
-table printed by ``egotraj schema`` (:func:`table`).
+From :data:`FIELDS` (and nothing else) come the Hugging Face ``datasets.Features`` of both configs
+(:func:`hf_features`, :func:`hf_trajectory_features`), the card's YAML ``dataset_info.features``
+(:func:`card_features_yaml`), the record validator (:func:`validate`), the WebDataset member names
+(:func:`member_name`) and the table printed by ``egotraj schema`` (:func:`table`).
 
-Storage: each array field is one ``<name>.npy`` member, each image one ``.jpg`` / ``.png`` member,
-and every scalar field lives in the single ``meta.json`` member (one JSON object), so a sample is a
-handful of tar members. The sample key is the WebDataset ``__key__``.
+Storage, ``default`` config (WebDataset): each array field is one ``<name>.npy`` member, each image one
+``.jpg`` / ``.png`` member, and every scalar field lives in the single ``meta.json`` member (one JSON
+object), so a sample is a handful of tar members; the sample key is the WebDataset ``__key__``.
+``trajectories`` config (Parquet): one column per field of :func:`trajectory_fields`, named as the field.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ META_MEMBER = "meta.json"
 KEY_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 SOURCES = ("egoexo4d", "hot3d", "synthetic")
 SPLITS = ("train", "validation", "test")
+#: the Parquet config: one flat, typed column per non-image field (:func:`trajectory_fields`)
+TRAJECTORY_CONFIG = "trajectories"
 
 # dtype -> how it is stored. Scalars go to meta.json; the others are members of their own.
 _ENCODINGS = {"jpeg": "jpg", "png16": "png", "png8": "png"}
@@ -65,10 +68,12 @@ class Field:
 
     @property
     def is_scalar(self) -> bool:
+        """Whether the field is a scalar stored in ``meta.json``."""
         return self.shape == () and self.dtype in _SCALAR_DTYPES
 
     @property
     def is_image(self) -> bool:
+        """Whether the field is an encoded image."""
         return self.dtype in _ENCODINGS
 
 
@@ -188,15 +193,38 @@ def hf_features():
     return hf.Features(feats)
 
 
-def card_features_yaml() -> list[dict]:
-    """``dataset_info.features`` for the card's YAML, derived from :func:`hf_features`."""
-    return hf_features()._to_yaml_list()
+def trajectory_fields() -> list[Field]:
+    """The fields of the ``trajectories`` config: all but the first frame's observation (images, cloud)."""
+    return [f for f in FIELDS if f.group != "observation"]
+
+
+def hf_trajectory_features():
+    """The ``datasets.Features`` of the ``trajectories`` config: a column per field, arrays as nested lists.
+
+    A ``(T, 3)`` field is ``List(List(Value, length=3))``, a fixed ``(8, 3)`` one
+    ``List(List(Value, length=3), length=8)``: Parquet's own types, which the Hub viewer shows.
+    """
+    import datasets as hf
+
+    feats: dict[str, Any] = {}
+    for f in trajectory_fields():
+        col = hf.Value(f.dtype)
+        for d in reversed(f.shape):
+            col = hf.List(col, length=d if isinstance(d, int) else -1)
+        feats[f.name] = col
+    return hf.Features(feats)
+
+
+def card_features_yaml(config: str = "default") -> list[dict]:
+    """``dataset_info.features`` of a config for the card's YAML (``default`` or ``trajectories``)."""
+    return (hf_trajectory_features() if config == TRAJECTORY_CONFIG else hf_features())._to_yaml_list()
 
 
 def table() -> list[dict[str, Any]]:
     """The field table as plain dicts (what ``egotraj schema`` prints)."""
     return [
-        {"name": f.name, "group": f.group, "member": member_name(f), "dtype": f.dtype,
+        {"name": f.name, "group": f.group, "member": member_name(f),
+         "trajectories_column": f.name if f in trajectory_fields() else None, "dtype": f.dtype,
          "shape": list(f.shape), "unit": f.unit, "frame": f.frame.value, "required": f.required,
          "description": f.description, **({"choices": list(f.choices)} if f.choices else {})}
         for f in FIELDS
@@ -204,21 +232,29 @@ def table() -> list[dict[str, Any]]:
 
 
 def table_markdown() -> str:
-    """The field table as Markdown (README, card)."""
-    rows = ["| field | member | dtype | shape | unit | frame | required | description |",
-            "|---|---|---|---|---|---|---|---|"]
+    """The field table as Markdown (README, card): each field's column in both configs.
+
+    In the ``default`` (WebDataset) config a field's column is its member (scalars are keys of the
+    ``meta.json`` struct column); in ``trajectories`` (Parquet) the column is named as the field.
+    """
+    rows = ["| field | default config column | trajectories column | dtype | shape | unit | frame | required "
+            "| description |", "|---|---|---|---|---|---|---|---|---|"]
     for r in table():
         shape = "(" + ", ".join(str(d) for d in r["shape"]) + ")" if r["shape"] else "scalar"
-        rows.append(f"| `{r['name']}` | `{r['member']}` | {r['dtype']} | {shape} | {r['unit']} | "
+        member = f"`{META_MEMBER}`[`{r['name']}`]" if r["member"] == META_MEMBER else f"`{r['member']}`"
+        traj = f"`{r['trajectories_column']}`" if r["trajectories_column"] else "—"
+        rows.append(f"| `{r['name']}` | {member} | {traj} | {r['dtype']} | {shape} | {r['unit']} | "
                     f"{r['frame']} | {'yes' if r['required'] else 'no'} | {r['description']} |")
     return "\n".join(rows)
 
 
 def table_json() -> str:
+    """The schema as JSON."""
     return json.dumps({"schema_version": SCHEMA_VERSION, "fields": table()}, indent=2)
 
 
 def table_yaml() -> str:
+    """The schema as YAML."""
     import yaml
 
     return yaml.safe_dump({"schema_version": SCHEMA_VERSION, "fields": table()}, sort_keys=False)
@@ -341,6 +377,7 @@ def validate(record: Mapping[str, Any], *, where: str | None = None, semantic: b
 
 __all__ = [
     "FIELDS", "FIELDS_BY_NAME", "KEY_PATTERN", "META_MEMBER", "SCHEMA_VERSION", "SOURCES", "SPLITS",
-    "Field", "card_features_yaml", "hf_features", "member_name", "member_names", "scalar_fields",
-    "table", "table_json", "table_markdown", "table_yaml", "validate",
+    "TRAJECTORY_CONFIG", "Field", "card_features_yaml", "hf_features", "hf_trajectory_features", "member_name",
+    "member_names", "scalar_fields", "table", "table_json", "table_markdown", "table_yaml", "trajectory_fields",
+    "validate",
 ]

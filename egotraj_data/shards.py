@@ -20,6 +20,7 @@ class ShardError(EgoTrajError, ValueError):
 
 
 def check_member_name(name: str, shard: str) -> None:
+    """Raise ``ShardError`` for an absolute or ``..`` member name in ``shard``."""
     p = PurePosixPath(name)
     if name.startswith(("/", "\\")) or p.is_absolute() or ".." in p.parts or (len(name) > 1 and name[1] == ":"):
         raise ShardError(f"{shard}: unsafe member name {name!r} (absolute or '..' path)")
@@ -40,7 +41,7 @@ def iter_samples(path: str | os.PathLike) -> Iterator[dict]:
     try:
         with tarfile.open(shard, "r:*") as tar:
             for m in tar:
-                check_member_name(m.name, shard)
+                check_member(m, shard)
                 if not m.isfile():
                     continue
                 key, ext = split_member(m.name)
@@ -57,21 +58,31 @@ def iter_samples(path: str | os.PathLike) -> Iterator[dict]:
         yield current
 
 
-def scan_member_names(path: str | os.PathLike) -> int:
-    """Check every member name of a shard without reading payloads; return the member count."""
+def check_member(m: tarfile.TarInfo, shard: str) -> None:
+    """A member must have a safe name and be a regular file (links could point anywhere)."""
+    check_member_name(m.name, shard)
+    if m.issym() or m.islnk():
+        raise ShardError(f"{shard}: member {m.name!r} is a link (to {m.linkname!r}); shards hold regular files only")
+
+
+def scan_samples(path: str | os.PathLike) -> dict[str, set[str]]:
+    """Key -> member names of a shard, reading names only (every member checked); ShardError naming it."""
     shard = os.fspath(path)
-    n = 0
+    out: dict[str, set[str]] = {}
     try:
         with tarfile.open(shard, "r:*") as tar:
             for m in tar:
-                check_member_name(m.name, shard)
-                n += 1
+                check_member(m, shard)
+                if m.isfile():
+                    key, ext = split_member(m.name)
+                    out.setdefault(key, set()).add(ext)
     except (tarfile.TarError, EOFError, OSError) as e:
         raise ShardError(f"{shard}: corrupt or unreadable shard ({type(e).__name__}: {e})") from None
-    return n
+    return out
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file, read in chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         while block := f.read(chunk):
@@ -83,13 +94,15 @@ MANIFEST = "manifest.json"
 
 
 def write_manifest(root: str | os.PathLike) -> dict:
-    """Write ``root/manifest.json``: the sha256 and size of every ``data/*.tar`` (atomically); return it."""
+    """Write ``root/manifest.json``: sha256 and size of every shard and Parquet file (atomically); return it."""
     import json
     from pathlib import Path
 
+    from egotraj_data.layout import DATA_DIR, PARQUET_DIR
+
     root = Path(root)
-    files = {p.relative_to(root).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
-             for p in sorted((root / "data").glob("*.tar"))}
+    paths = sorted([*(root / DATA_DIR).glob("*.tar"), *(root / PARQUET_DIR).glob("*.parquet")])
+    files = {p.relative_to(root).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size} for p in paths}
     man = {"format": "egotraj-manifest", "version": 1, "files": files}
     tmp = root / (MANIFEST + ".tmp")
     tmp.write_text(json.dumps(man, indent=1, sort_keys=True))

@@ -60,7 +60,9 @@ def is_verb(word: str) -> bool:
 
 
 def verb_lemma(word: str) -> str:
-    """Verb lemma of an inflected form, as WordNet's ``morphy`` finds it ("places" -> "place", "focuses" ->
+    """Verb lemma of an inflected form.
+
+    Verb lemma of an inflected form, as WordNet's ``morphy`` finds it ("places" -> "place", "focuses" ->
     "focus", "unties" -> "untie", "has" -> "have"); the dataset's ``verb`` and the caption metrics both use it.
 
     The exception list first, then the detachment rules (``-s``, ``-ies``, ``-es``, ``-ed``, ``-ing``), keeping

@@ -23,6 +23,7 @@ PROMPT = "Action description: {text}\nTrajectory:"
 
 
 def detect_family(model) -> str:
+    """The VLM family of a model: ``blip2``, ``llava``, ``qwen2_vl`` or ``point``."""
     name = type(model).__name__.lower()
     if name == "pointcloudlm":
         return "point"
@@ -35,6 +36,7 @@ def detect_family(model) -> str:
 
 @dataclass
 class Encoded:
+    """One encoded sample: token ids, labels (-100 where no loss) and its image tensors."""
     input_ids: list[int]
     labels: list[int]
     image: dict  # family-specific image tensors for this sample
@@ -85,9 +87,11 @@ class TrajectoryVLM:
 
     # ------------------------------------------------------------------------------------ format
     def trajectory_6d(self, record: dict) -> np.ndarray:
+        """The record's (T, 6) pose trajectory, at most ``max_steps`` steps."""
         return self.traj.to_6d(record["positions"][: self.max_steps], record["rotvecs"][: self.max_steps])
 
     def prompt_ids(self, record: dict) -> list[int]:
+        """Token ids of the text prompt (and the initial pose's bins, with ``initial_pose``)."""
         text = record.get("action_normalized") or record.get("action_description", "")
         ids = self.tokenizer.encode(self.prompt.format(text=text), add_special_tokens=False)
         if self.initial_pose:
@@ -95,6 +99,7 @@ class TrajectoryVLM:
         return ids
 
     def target_ids(self, record: dict) -> list[int]:
+        """Token ids of the target: the trajectory's tokens and EOS."""
         return self.traj.to_vocab_ids(self.trajectory_6d(record)) + [self.tokenizer.eos_token_id]
 
     def _visual(self, record: dict) -> tuple[list[int], dict]:
@@ -116,6 +121,7 @@ class TrajectoryVLM:
         return [self.image_token_id] * self.n_image_tokens, {"pixel_values": out["pixel_values"]}
 
     def encode(self, record: dict, *, with_target: bool = True) -> Encoded:
+        """Encode a record for training (``with_target``) or for generation."""
         placeholders, image = self._visual(record)
         if self.depth:
             import torch
@@ -155,7 +161,9 @@ class TrajectoryVLM:
         return batch
 
     def on_device(self, batch: dict) -> dict:
-        """The batch's tensors moved to the model's device (the Trainer moves the model to the GPU; generation
+        """Move the batch's tensors to the model's device.
+
+        The batch's tensors moved to the model's device (the Trainer moves the model to the GPU; generation
         in a validation callback gets CPU tensors from :meth:`collate`).
         """
         device = next(self.model.parameters()).device

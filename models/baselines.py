@@ -15,9 +15,11 @@ class StillBaseline:
     name = "still"
 
     def fit(self, trajectories) -> StillBaseline:
+        """Nothing to fit."""
         return self
 
     def predict(self, initial_position: np.ndarray, length: int) -> np.ndarray:
+        """The object stays at ``initial_position`` with zero rotation for ``length`` steps."""
         out = np.zeros((length, 6))
         out[:, :3] = initial_position
         return out
@@ -35,6 +37,7 @@ class MeanTrajectoryBaseline:
         self.mean: np.ndarray | None = None
 
     def fit(self, trajectories) -> MeanTrajectoryBaseline:
+        """The mean trajectory relative to its start over ``trajectories`` ((T_i, 6) each)."""
         trajs = [np.asarray(t, float) for t in trajectories]
         if not trajs:
             raise ValueError("MeanTrajectoryBaseline.fit needs at least one trajectory")
@@ -49,6 +52,7 @@ class MeanTrajectoryBaseline:
         return self
 
     def predict(self, initial_position: np.ndarray, length: int) -> np.ndarray:
+        """The mean trajectory from ``initial_position``, padded or cut to ``length`` steps."""
         if self.mean is None:
             raise RuntimeError("call fit() first")
         m = self.mean

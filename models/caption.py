@@ -1,8 +1,10 @@
-"""Captioning with trajectories (the paper's §5.3, Tab. 7): the action description from the visual input,
-with or without the object's trajectory as trajectory tokens in the prompt.
+r"""Captioning with trajectories (the paper's §5.3, Tab. 7).
+
+The action description from the visual input, with or without the object's trajectory as trajectory tokens in
+the prompt.
 
 The same adapter as trajectory generation, the other way round: the sequence is
-``[image placeholders] Trajectory: <traj_begin> T×6 bins <traj_end>\\nAction description: <description> EOS``
+``[image placeholders] Trajectory: <traj_begin> T×6 bins <traj_end>\nAction description: <description> EOS``
 (without the trajectory: ``[image placeholders] Action description: <description> EOS``), the loss is on
 the description and EOS only, and generation cannot emit trajectory tokens. The target is the
 normalised description (``"picks up the mug from the table"``: no ``"C "``, no final period). The
@@ -41,12 +43,14 @@ class CaptionVLM(TrajectoryVLM):
         return self.tokenizer.encode(s, add_special_tokens=False)
 
     def prompt_ids(self, record: dict) -> list[int]:
+        """Token ids of the prompt: the trajectory's tokens (``with_trajectory``) and the caption prefix."""
         ids: list[int] = []
         if self.with_trajectory:
             ids += self._text(TRAJ_PREFIX) + self.traj.to_vocab_ids(self.trajectory_6d(record))
         return ids + self._text(CAPTION_PREFIX.lstrip("\n") if not ids else CAPTION_PREFIX)
 
     def target_ids(self, record: dict) -> list[int]:
+        """Token ids of the target: the reference description and EOS."""
         return self._text(" " + reference(record)) + [self.tokenizer.eos_token_id]
 
     def captions(self, records: list[dict], *, batch_size: int = 16, max_new_tokens: int | None = None,

@@ -1,4 +1,6 @@
-"""The paper's depth extension: the depth map goes through a *copy* of the image encoder, and its
+"""The paper's depth extension.
+
+The paper's depth extension: the depth map goes through a *copy* of the image encoder, and its
 features are concatenated with the image features before the LLM (BLIP-2 and LLaVA-style models).
 
 :func:`add_depth_encoder` gives the model a second vision path (deep copies of the vision tower and

@@ -40,6 +40,7 @@ def table5_row(samples: list[list[np.ndarray | None]], gts: list[np.ndarray], ns
 
 
 def format_table3(rows: dict[str, dict]) -> str:
+    """Tab. 3 as aligned text."""
     lines = [f"{'model':<28}{'3D ADE':>8}{'3D FDE':>8}{'2D ADE':>8}{'2D FDE':>8}{'GD':>8}{'malformed':>11}"]
     for name, r in rows.items():
         lines.append(f"{name:<28}{r['ade']:8.3f}{r['fde']:8.3f}{r['ade_2d']:8.3f}{r['fde_2d']:8.3f}{r['gd']:8.3f}"
@@ -48,6 +49,7 @@ def format_table3(rows: dict[str, dict]) -> str:
 
 
 def format_table5(rows: dict[str, dict]) -> str:
+    """Tab. 5 (best-of-N ADE) as aligned text."""
     lines = [f"{'model':<28}" + "".join(f"{f'best-of-{n} ADE':>16}" for n in (1, 3, 10))]
     for name, r in rows.items():
         lines.append(f"{name:<28}" + "".join(f"{r.get(f'best_of_{n}_ade', float('nan')):16.3f}" for n in (1, 3, 10)))
@@ -55,4 +57,5 @@ def format_table5(rows: dict[str, dict]) -> str:
 
 
 def to_json(table3: dict, table5: dict) -> str:
+    """Both tables as JSON."""
     return json.dumps({"table3": table3, "table5": table5}, indent=1, default=float)

@@ -48,6 +48,7 @@ class PointTokenizer(nn.Module):
         self.proj = nn.Sequential(nn.Linear(width, out_dim), nn.GELU(), nn.Linear(out_dim, out_dim))
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 6) points (xyz metres, rgb) -> (B, n_tokens, hidden) point tokens."""
         xyz = points[..., :3]
         xyz = xyz - xyz.mean(1, keepdim=True)  # translation-normalised; the trajectory carries the position
         scale = xyz.norm(dim=-1).amax(1).clamp_min(1e-6)[:, None, None]
@@ -77,12 +78,15 @@ class PointCloudLM(nn.Module):
 
     @property
     def config(self):
+        """The language model's config."""
         return self.lm.config
 
     def resize_token_embeddings(self, *a, **kw):
+        """Resize the language model's embeddings."""
         return self.lm.resize_token_embeddings(*a, **kw)
 
     def get_input_embeddings(self):
+        """The language model's input embeddings."""
         return self.lm.get_input_embeddings()
 
     def _embeds(self, input_ids: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -95,15 +99,18 @@ class PointCloudLM(nn.Module):
         return emb.masked_scatter(where[..., None], tokens.reshape(-1, emb.shape[-1]))
 
     def forward(self, input_ids, attention_mask=None, labels=None, points=None, **kw):
+        """The language model's forward on embeddings with the point tokens spliced in."""
         return self.lm(inputs_embeds=self._embeds(input_ids, points), attention_mask=attention_mask, labels=labels,
                        **kw)
 
     @torch.no_grad()
     def generate(self, input_ids, attention_mask=None, points=None, **kw):
+        """Generate after the prompt; returns the prompt ids followed by the new ones."""
         new = self.lm.generate(inputs_embeds=self._embeds(input_ids, points), attention_mask=attention_mask, **kw)
         return torch.cat([input_ids, new], 1)
 
     def save_pretrained(self, out: str | Path) -> None:
+        """Write the language model, the point tokenizer and ``point_lm.json`` to ``out``."""
         out = Path(out)
         self.lm.save_pretrained(out)
         torch.save(self.point_tokenizer.state_dict(), out / "point_tokenizer.pt")
@@ -111,6 +118,7 @@ class PointCloudLM(nn.Module):
 
     @classmethod
     def from_pretrained(cls, path: str | Path) -> PointCloudLM:
+        """A point LM written by :meth:`save_pretrained`."""
         from transformers import AutoModelForCausalLM
 
         path = Path(path)
@@ -121,7 +129,9 @@ class PointCloudLM(nn.Module):
 
     @classmethod
     def from_lm(cls, path: str, **settings) -> tuple[PointCloudLM, object]:
-        """A fresh point LM over a causal LM checkpoint (``facebook/opt-1.3b``, a local path, ...) and its
+        """A fresh point LM over a causal LM checkpoint.
+
+        A fresh point LM over a causal LM checkpoint (``facebook/opt-1.3b``, a local path, ...) and its
         tokenizer with ``<point_patch>`` added.
         """
         from transformers import AutoModelForCausalLM, AutoTokenizer

@@ -1,4 +1,6 @@
-"""The Seq2Seq baseline (paper appendix): a transformer (4 layers, 4 heads, hidden 256) with an MLP head
+"""The Seq2Seq baseline (paper appendix).
+
+The Seq2Seq baseline (paper appendix): a transformer (4 layers, 4 heads, hidden 256) with an MLP head
 that predicts the next pose (as a bounded residual step from the previous one) autoregressively from the initial pose, conditioned on the action
 description (a sentence embedding) and image features.
 
@@ -22,6 +24,7 @@ from egotraj_data.geometry import convert_rotation
 
 @dataclass
 class Seq2SeqConfig:
+    """Sizes of the Seq2Seq baseline and its position bounds (metres)."""
     text_dim: int = 384
     hidden: int = 256
     layers: int = 4
@@ -52,6 +55,7 @@ def features_to_pose(f: np.ndarray, cfg: Seq2SeqConfig) -> tuple[np.ndarray, np.
 
 
 class Seq2SeqTrajectory(nn.Module):
+    """The Seq2Seq baseline: text and image features condition an autoregressive pose decoder."""
     def __init__(self, cfg: Seq2SeqConfig):
         super().__init__()
         self.cfg = cfg
@@ -108,4 +112,5 @@ class Seq2SeqTrajectory(nn.Module):
         return torch.stack(seq, 1)
 
     def config_dict(self) -> dict:
+        """The config as a plain dict."""
         return asdict(self.cfg)

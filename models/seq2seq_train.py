@@ -26,6 +26,7 @@ class Seq2SeqRunner:
 
     @classmethod
     def new(cls, records: list[dict], max_steps: int = 20) -> Seq2SeqRunner:
+        """A fresh runner whose position bounds come from ``records``."""
         pos = np.concatenate([r["positions"][:max_steps] for r in records])
         lo, hi = pos.min(0) - 0.05, pos.max(0) + 0.05
         enc = text_encoder()
@@ -34,6 +35,7 @@ class Seq2SeqRunner:
         return cls(Seq2SeqTrajectory(cfg), enc)
 
     def items(self, records: list[dict]) -> list[dict]:
+        """Training items of ``records``: text embedding, image tensor and pose features."""
         texts = self.encoder.encode([r.get("action_normalized") or r["action_description"] for r in records])
         out = []
         for r, t in zip(records, texts):
@@ -43,6 +45,7 @@ class Seq2SeqRunner:
 
     @staticmethod
     def collate(items: list[dict]) -> dict:
+        """Pad items into a batch of tensors with a step mask."""
         import torch
 
         T = max(len(i["poses"]) for i in items)
@@ -80,6 +83,7 @@ class Seq2SeqRunner:
         return res
 
     def save(self, out: Path) -> None:
+        """Write the weights and config to ``out``."""
         import torch
 
         out.mkdir(parents=True, exist_ok=True)
@@ -89,6 +93,7 @@ class Seq2SeqRunner:
 
     @classmethod
     def load(cls, path: Path) -> Seq2SeqRunner:
+        """A runner written by :meth:`save`."""
         import torch
         from egotraj_models.text_encoder import HashedBagOfWords
 

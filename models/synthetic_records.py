@@ -1,4 +1,6 @@
-"""Trajectory records straight from the synthetic world's motions (ground truth, first frame rendered small),
+"""Trajectory records straight from the synthetic world's motions.
+
+Trajectory records straight from the synthetic world's motions (ground truth, first frame rendered small),
 for model benchmarks and tests that need hundreds of samples without running extraction.
 """
 
@@ -10,7 +12,9 @@ import numpy as np
 
 
 def synthetic_records(n: int, seed: int = 0, *, size: int = 64, split: str = "train", n_points: int = 512) -> list[dict]:
-    """``n`` records with ``positions``, ``rotvecs`` (first-frame camera, relative to t=0), the first frame,
+    """Ground-truth trajectory records of synthetic takes.
+
+    ``n`` records with ``positions``, ``rotvecs`` (first-frame camera, relative to t=0), the first frame,
     the object's first-frame cloud ``points`` ((n_points, 6): xyz metres + rgb), intrinsics and the
     description; 20 fps over each action's span.
     """

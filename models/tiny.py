@@ -7,7 +7,9 @@ SPECIAL = ["<pad>", "<unk>", "<s>", "</s>", "<image>", "<|vision_start|>", "<|vi
 
 
 def tiny_text_tokenizer(corpus: list[str] | None = None, vocab_size: int = 320):
-    """A byte-level BPE (``vocab_size`` tokens) trained offline with `tokenizers` on ``corpus`` (default: a
+    """A tiny byte-level BPE tokenizer trained offline.
+
+    A byte-level BPE (``vocab_size`` tokens) trained offline with `tokenizers` on ``corpus`` (default: a
     few trajectory prompts), with the VLM special tokens.
     """
     import tokenizers
@@ -26,7 +28,9 @@ def tiny_text_tokenizer(corpus: list[str] | None = None, vocab_size: int = 320):
 
 def tiny_vlm(family: str, tok, *, hidden: int = 32, layers: int = 2, seed: int = 0, image_size: int = 32,
              vision_hidden: int = 32):
-    """A tiny randomly initialised BLIP-2 / LLaVA / Qwen2-VL model and its image processor (CPU; at the
+    """A tiny randomly initialised VLM and its image processor.
+
+    A tiny randomly initialised BLIP-2 / LLaVA / Qwen2-VL model and its image processor (CPU; at the
     defaults, < 0.2 M parameters). ``hidden`` and ``layers`` size the language model; ``image_size`` and
     ``vision_hidden`` the BLIP-2 / LLaVA vision tower (patch 8).
     """

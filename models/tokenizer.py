@@ -89,6 +89,7 @@ class TrajectoryTokenizer:
         return self._bounds.copy()
 
     def set_bounds(self, bounds: np.ndarray) -> TrajectoryTokenizer:
+        """Set the (6, 2) per-dimension ``[low, high]`` bin bounds; returns self."""
         b = np.asarray(bounds, dtype=np.float64)
         if b.shape != (6, 2) or not np.all(np.isfinite(b)):
             raise ValueError(f"bounds must be a finite (6, 2) array, got shape {b.shape}")
@@ -292,6 +293,7 @@ class TrajectoryTokenizer:
 
     # -------------------------------------------------------------------------------- save/load
     def to_dict(self) -> dict:
+        """The tokenizer's settings and bounds as a JSON-able dict."""
         return {"format": FORMAT, "version": 1, "n_bins": self.n_bins, "quantiles": list(self.quantiles),
                 "rotation": self.rotation, "use_sep": self.use_sep, "dims": list(DIM_NAMES),
                 "bounds": None if self._bounds is None else self._bounds.tolist(),

@@ -18,6 +18,7 @@ import numpy as np
 
 @dataclass
 class Recipe:
+    """A fine-tuning recipe: model, data, task and the paper's hyper-parameters."""
     model: str  # "seq2seq", or a path / Hub id of a BLIP-2, LLaVA or Qwen2-VL checkpoint
     data: str  # dataset directory or Hub id
     task: str = "trajectory"  # "trajectory" (generate trajectories) or "caption" (generate descriptions)
@@ -44,6 +45,7 @@ class Recipe:
 
     @classmethod
     def load(cls, path: str | Path, **overrides) -> Recipe:
+        """A recipe from YAML, with non-None ``overrides`` applied; unknown keys are an error."""
         import yaml
 
         d = yaml.safe_load(Path(path).read_text()) or {}
@@ -68,7 +70,9 @@ def trajectory_records(data: str, split: str, *, fraction: float = 1.0, seed: in
 
 
 def param_groups(model, is_llm, lr_llm: float, lr_other: float, weight_decay: float) -> list[dict]:
-    """Two AdamW groups of the trainable parameters: those ``is_llm(name)`` selects at ``lr_llm``, the rest at
+    """AdamW parameter groups with the paper's learning rates.
+
+    Two AdamW groups of the trainable parameters: those ``is_llm(name)`` selects at ``lr_llm``, the rest at
     ``lr_other`` (the paper: 2e-5 for the language model, 2e-4 for everything else); empty groups are left out.
     """
     llm, other = [], []

@@ -10,7 +10,9 @@ VISION_MARKERS = ("vision_model", "vision_tower", "visual", "vision_encoder")
 
 
 def load_vlm(path: str, *, points: bool = False):
-    """Model, tokenizer and image processor (``None`` for point-cloud models) from a local path or Hub id
+    """Load a model, tokenizer and image processor.
+
+    Model, tokenizer and image processor (``None`` for point-cloud models) from a local path or Hub id
     (the user supplies the weights). ``points``: build a :class:`PointCloudLM` over the causal LM at ``path``;
     a directory holding ``point_lm.json`` is always loaded as one.
     """
@@ -29,6 +31,7 @@ def load_vlm(path: str, *, points: bool = False):
 
 
 def save_vlm(vlm, out: Path) -> None:
+    """Write the model, tokenizer and image processor to ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     vlm.model.save_pretrained(out)
     vlm.tokenizer.save_pretrained(out)
@@ -53,7 +56,9 @@ def make_adapter(model, tok, improc, traj, *, task: str = "trajectory", max_step
 
 
 def load_trained(path: str | Path, **overrides):
-    """A fine-tuned model directory written by :func:`train_vlm` -> a ready adapter (``overrides``: e.g.
+    """Load a fine-tuned model directory as an adapter.
+
+    A fine-tuned model directory written by :func:`train_vlm` -> a ready adapter (``overrides``: e.g.
     ``with_trajectory=False`` to evaluate a captioner without the trajectory in its prompt).
     """
     from egotraj_models.tokenizer import TrajectoryTokenizer

@@ -1,4 +1,6 @@
-"""Aria camera models without projectaria-tools: FisheyeRadTanThinPrism (FISHEYE624) projection and
+"""Aria camera models without projectaria-tools.
+
+Aria camera models without projectaria-tools: FisheyeRadTanThinPrism (FISHEYE624) projection and
 undistortion to a pinhole image.
 
 Parameters (15, single focal): ``[f, cx, cy, k0..k5, p0, p1, s0..s3]``; with 16 (Quest 3 style),
@@ -17,6 +19,7 @@ RELEASE_PINHOLE = {"width": 1408, "height": 1408, "f": 605.343, "c": 703.5}
 
 
 def split_params(params) -> tuple[float, float, float, float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(fx, fy, cx, cy, radial k0..k5, tangential p0 p1, thin-prism s0..s3)`` of 15 (one focal) or 16 parameters."""
     p = np.asarray(params, dtype=np.float64)
     if len(p) == 15:
         fx = fy = p[0]
@@ -44,6 +47,59 @@ def fisheye624_project(points: np.ndarray, params) -> np.ndarray:
     ud = u + dot2 * u + rho * p[0] + s[0] * rho + s[1] * rho * rho
     vd = v + dot2 * v + rho * p[1] + s[2] * rho + s[3] * rho * rho
     return np.stack([fx * ud + cx, fy * vd + cy], axis=-1)
+
+
+def fisheye624_unproject(uv: np.ndarray, params, *, iters: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """(..., 2) pixels -> (..., 3) camera rays with z = 1, and (...) whether the inversion converged.
+
+    Inverts :func:`fisheye624_project`: Newton on the tangential and thin-prism terms (2-D), then on the
+    radial polynomial ``θd(θ)`` (1-D). Rays beyond 89° off-axis (no z = 1 ray) or where Newton did not
+    converge to 1e-9 are flagged False (their values are then not to be used).
+    """
+    fx, fy, cx, cy, k, p, s = split_params(params)
+    q = np.asarray(uv, dtype=np.float64)
+    d = np.stack([(q[..., 0] - cx) / fx, (q[..., 1] - cy) / fy], -1)
+    w = d.copy()
+    for _ in range(iters):
+        rho = (w**2).sum(-1, keepdims=True)
+        dot = (w * p).sum(-1, keepdims=True)
+        f = w + 2 * dot * w + rho * p + np.concatenate(
+            [s[0] * rho + s[1] * rho**2, s[2] * rho + s[3] * rho**2], -1) - d
+        J = np.eye(2) * (1 + 2 * dot)[..., None] + 2 * w[..., :, None] * p + 2 * p[:, None] * w[..., None, :]
+        J[..., 0, :] += 2 * (s[0] + 2 * s[1] * rho) * w
+        J[..., 1, :] += 2 * (s[2] + 2 * s[3] * rho) * w
+        w = w - np.linalg.solve(J, f[..., None])[..., 0]
+    ok = np.abs(f).max(-1) < 1e-9
+    th_d = np.linalg.norm(w, axis=-1)
+    th = th_d.copy()
+    for _ in range(iters):
+        t2 = th * th
+        poly = 1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * (k[3] + t2 * (k[4] + t2 * k[5])))))
+        dpoly = t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * (9 * k[3] + t2 * (11 * k[4] + 13 * t2 * k[5])))))
+        g = th * poly - th_d
+        th = th - g / (poly + dpoly)
+    ok &= (np.abs(g) < 1e-9) & (th < np.radians(89.0)) & (th >= 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(th_d > 1e-12, np.tan(np.minimum(th, np.radians(89.0))) / np.maximum(th_d, 1e-12), 1.0)
+    return np.concatenate([w * scale[..., None], np.ones(w.shape[:-1] + (1,))], -1), ok
+
+
+def rescale_rgb_params(params, native_width: int) -> np.ndarray:
+    """FISHEYE624 parameters of Aria's RGB camera for its 1408-pixel image.
+
+    Factory calibrations describe the 2880² sensor readout, which the recorded 1408² image is a 0.5 x
+    downscale of after a 32-pixel crop on each side (projectaria-tools' ``rescale``: principal point minus
+    the offset, then every focal and centre times the scale); 1408-wide parameters are returned as they are.
+    """
+    p = np.asarray(params, dtype=np.float64).copy()
+    if native_width == 1408:
+        return p
+    if native_width != 2880:
+        raise ValueError(f"Aria RGB calibrations are for 1408 or 2880 pixels, got {native_width}")
+    n = 1 if len(p) == 15 else 2
+    p[n : n + 2] -= 32.0
+    p[: n + 2] *= 0.5
+    return p
 
 
 #: rotation of the upright camera frame from the sensor frame: the upright image is the sensor image turned 90°
@@ -89,13 +145,46 @@ class Rectifier:
         return cv2.remap(image, self.map_x, self.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def mask(self, mask: np.ndarray) -> np.ndarray:
-        """A rectified boolean (or label) mask (nearest neighbour, so labels stay labels)."""
+        """Rectify a mask, label image or depth map.
+
+        A rectified mask: boolean masks are interpolated and thresholded at 0.5 (the edge keeps its sub-pixel
+        place), labels and depth maps are taken from the nearest pixel (values stay values).
+        """
         import cv2
 
         m = np.asarray(mask)
-        out = cv2.remap(m.astype(np.uint8) if m.dtype == bool else m, self.map_x, self.map_y,
-                        interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
-        return out.astype(bool) if m.dtype == bool else out
+        if m.dtype == bool:
+            soft = cv2.remap(m.astype(np.float32), self.map_x, self.map_y, interpolation=cv2.INTER_LINEAR,
+                             borderMode=cv2.BORDER_CONSTANT)
+            return soft >= 0.5
+        return cv2.remap(m, self.map_x, self.map_y, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+
+    def box(self, box) -> tuple[float, float, float, float] | None:
+        """Rectify a bounding box.
+
+        A fisheye-pixel box ``[x1, y1, x2, y2]`` -> the box of its outline in the output image, clipped to
+        it; None when the outline leaves the fisheye model's domain or misses the output entirely.
+        """
+        x1, y1, x2, y2 = (float(v) for v in box)
+        s = np.linspace(0.0, 1.0, 33)
+        edge = np.concatenate([np.c_[x1 + s * (x2 - x1), np.full_like(s, y1)], np.c_[x1 + s * (x2 - x1), np.full_like(s, y2)],
+                               np.c_[np.full_like(s, x1), y1 + s * (y2 - y1)], np.c_[np.full_like(s, x2), y1 + s * (y2 - y1)]])
+        rays, ok = fisheye624_unproject(edge, self.params)
+        if not ok.all():
+            return None
+        cam = rays @ self.R_out_from_sensor.T
+        uv = cam[:, :2] / cam[:, 2:] * self.K[0, 0] + self.K[:2, 2]
+        w, h = self.out_size
+        lo, hi = np.clip(uv.min(0), 0, [w - 1, h - 1]), np.clip(uv.max(0), 0, [w - 1, h - 1])
+        if np.any(hi <= lo):
+            return None
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def camera_from_sensor(self) -> np.ndarray:
+        """(4, 4) ``T_sensor_from_out``: right-multiply a sensor camera pose to get the output camera's."""
+        T = np.eye(4)
+        T[:3, :3] = self.R_out_from_sensor.T
+        return T
 
 
 def undistort_maps(params, out_size: tuple[int, int], f_out: float, c_out: tuple[float, float]):

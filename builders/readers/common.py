@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -37,3 +39,14 @@ def as_bool(v) -> bool:
     if isinstance(v, str):
         return v.strip().lower() in ("1", "true", "yes")
     return bool(v)
+
+
+def read_json(path: Path, what: str = "", *, error: type[Exception] = ValueError):
+    """The JSON document at ``path``; a missing or unreadable file raises ``error`` naming it (and ``what``)."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise (FileNotFoundError if error is ValueError else error)(
+            f"{path}: missing" + (f" ({what})" if what else "")) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise error(f"{path}: not valid JSON ({type(e).__name__}: {e})") from None

@@ -75,39 +75,70 @@ def manipulated_object(tracks: dict[str, np.ndarray]) -> tuple[str, float]:
 class Hot3DClipsReader:
     """HOT3D-Clips tars -> 4-second window tasks, and their frames with ground-truth camera and object poses.
 
+    Selection (the paper's appendix and ``eval/2_get_manipulated_object.py``): Aria clips only (Quest 3 clips,
+    mono cameras without the RGB stream, are skipped and counted in :attr:`skipped`); one 4 s window per
+    5 s clip (centred); its manipulated object is the one that moves farthest from where it started, and the
+    window is kept only if that is at least ``min_displacement_m``. Frames come out upright and undistorted
+    (the RGB stream is FISHEYE624, sensor orientation); the modal masks and the amodal box are mapped with the
+    same rectifier; camera poses are those of the upright camera, object poses HOT3D's.
+
+    Args:
+        root: the HOT3D-Clips root (``clip_splits.json``, ``train_aria/clip-%06d.tar``).
+        window_s, fps: window length and sampling rate (the paper's 4 s at 20 fps).
+        split: the dataset split the windows go to (HOT3D is the test set).
+        min_displacement_m: the least displacement of the manipulated object (the paper's 0.10 m).
+        pinhole_focal: focal length (pixels at 1408²) of the undistorted output; the release's 605.343.
+
     Attributes:
         STAGES: the pipeline's backends for this source: the description (and its span) from the LLM, the
             dataset's mask, its poses for the camera and the object (no tracking, no registration).
         SIDECAR_STAGES: the oracles used instead when the synthetic ground-truth sidecar is there.
     """
 
+    SOURCE = "hot3d"
     STAGES: ClassVar[dict] = {"describe": {"backend": "llm"}, "localize": {"backend": "description"},
-                    "segment": {"backend": "given"}, "track": {"backend": "none"}, "camera": {"backend": "given"},
-                    "calibrate": {"backend": "none"}, "motion": {"backend": "given"},
-                    "curate": {"drop_out_of_frame": False}}
+                              "rigidity": {"backend": "lexicon"}, "segment": {"backend": "given"},
+                              "depth": {"backend": "depth_anything"},
+                              "track": {"backend": "none"}, "camera": {"backend": "given"},
+                              "calibrate": {"backend": "none"}, "motion": {"backend": "given"},
+                              "curate": {"drop_out_of_frame": False}}
     SIDECAR_STAGES: ClassVar[dict] = {"describe": {"backend": "oracle"}, "localize": {"backend": "oracle"},
-                            "depth": {"backend": "oracle"}}
+                                      "depth": {"backend": "oracle"}}
 
-    def __init__(self, root: str | Path, *, window_s: float = 4.0, fps: float = 20.0, split: str = "test"):
-        """Check the root; non-overlapping ``window_s`` windows sampled at ``fps``, all in ``split``."""
+    def __init__(self, root: str | Path, *, window_s: float = 4.0, fps: float = 20.0, split: str = "test",
+                 min_displacement_m: float = 0.10, pinhole_focal: float = 605.343):
+        """Check the root."""
         self.root = Path(root)
         self.window_s, self.fps, self.split = float(window_s), float(fps), split
+        self.min_displacement_m, self.pinhole_focal = float(min_displacement_m), float(pinhole_focal)
         if not (self.root / "clip_splits.json").exists():
             raise FileNotFoundError(f"{self.root / 'clip_splits.json'}: missing (is this a HOT3D-Clips root?)")
+        self.skipped: dict[str, int] = {}
 
     def _split_generators(self) -> dict[str, list[ClipTask]]:
-        """The windows of every Aria clip with ground truth, as one split."""
-        splits = json.loads((self.root / "clip_splits.json").read_text())
+        """The kept windows of every Aria clip with ground truth (``clip_splits.json`` ``train``), as one split."""
+        path = self.root / "clip_splits.json"
+        try:
+            splits = json.loads(path.read_text())
+            devices = splits["train"]
+        except (json.JSONDecodeError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: needs {{'train': {{'Aria': [clip ids], ...}}}} ({type(e).__name__}: {e})") from None
         tasks = []
-        for device, ids in sorted(splits.get("train", {}).items()):  # the clips with object ground truth
+        for device, ids in sorted(devices.items()):  # the clips with object ground truth
+            if device != "Aria":
+                if ids:
+                    self.skipped[f"{device} clips"] = self.skipped.get(f"{device} clips", 0) + len(ids)
+                continue
             for cid in ids:
-                tar = self.root / f"train_{device.lower()}" / f"clip-{int(cid):06d}.tar"
-                if tar.exists():
-                    tasks.extend(self._generate_examples(tar, int(cid)))
+                tar = self.root / "train_aria" / f"clip-{int(cid):06d}.tar"
+                if not tar.exists():
+                    self.skipped["missing tars"] = self.skipped.get("missing tars", 0) + 1
+                    continue
+                tasks.extend(self._generate_examples(tar, int(cid)))
         return {self.split: tasks}
 
     def _generate_examples(self, tar: Path, cid: int):
-        """One task per window: the most displaced object's name and BOP id."""
+        """One task per window whose most displaced object moves at least ``min_displacement_m``."""
         frames = read_clip_tar(tar)
         n = len(frames)
         win = int(round(self.window_s * VIDEO_FPS))
@@ -118,7 +149,15 @@ class Hot3DClipsReader:
         for w in range(count):
             a = offset + w * win
             sub = frames[a : min(n, a + win)]
-            bop, disp = manipulated_object(object_tracks(sub))
+            tracks = object_tracks(sub)
+            if not tracks:
+                self.skipped["windows without posed objects"] = self.skipped.get("windows without posed objects", 0) + 1
+                continue
+            bop, disp = manipulated_object(tracks)
+            if disp < self.min_displacement_m:
+                self.skipped["windows moving < min_displacement_m"] = self.skipped.get(
+                    "windows moving < min_displacement_m", 0) + 1
+                continue
             name = sub[0]["objects"][bop][0].get("object_name", f"object_{bop}")
             yield ClipTask(source="hot3d", split=self.split, key=safe_key("hot3d", f"{cid:06d}", f"{w:02d}"),
                            take_uid=seq, take_name=f"clip-{cid:06d}", scenario="HOT3D", text="",
@@ -128,49 +167,47 @@ class Hot3DClipsReader:
                            meta={"bop_id": bop, "displacement_m": disp, "clip_id": cid})
 
     def load_clip(self, task: ClipTask) -> Clip:
-        """The window's frames, the object's first-frame mask, camera and object poses (first camera)."""
+        """The window's upright frames, the object's masks and box, camera and object poses."""
         import cv2
 
         frames = read_clip_tar(task.media)
-        times = np.arange(task.start_s, task.end_s + 1e-9, 1.0 / self.fps)
+        times = task.start_s + np.arange(int(round((task.end_s - task.start_s) * self.fps)) + 1) / self.fps
         idx = np.clip(np.round(times * VIDEO_FPS).astype(int), 0, len(frames) - 1)
-        rgb = np.stack([cv2.imdecode(np.frombuffer(frames[i]["image"], np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+        raw = np.stack([cv2.imdecode(np.frombuffer(frames[i]["image"], np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
                         for i in idx])
-        calib = frames[idx[0]]["cameras"][STREAM]["calibration"]
-        K, rgb = _intrinsics(calib, rgb)
+        rect = self.rectifier(task, frames[idx[0]]["cameras"][STREAM]["calibration"], raw.shape[2], task.media)
         bop = task.meta["bop_id"]
-        masks = np.stack([_modal_mask(frames[i]["objects"][bop][0], rgb.shape[1:3]) for i in idx])
+        inst0 = frames[idx[0]]["objects"][bop][0]
+        masks = np.stack([rect.mask(_modal_mask(frames[i]["objects"][bop][0], raw.shape[1:3])) for i in idx])
+        box = inst0.get("boxes_amodal", {}).get(STREAM)
         T_wc = np.stack([pose_from_dict(frames[i]["cameras"][STREAM]["T_world_from_camera"]) for i in idx])
         T_wo = np.stack([pose_from_dict(frames[i]["objects"][bop][0]["T_world_from_object"]) for i in idx])
-        truth = None
-        if task.sidecar:
-            from egotraj_builders.synthetic.sidecar import Sidecar
+        return Clip(np.stack([rect.image(f) for f in raw]), rect.K, idx / VIDEO_FPS, idx, self.fps, mask=masks[0],
+                    masks=masks, T_world_camera=T_wc @ rect.camera_from_sensor(), T_world_object=T_wo,
+                    object_name=task.object_name, timestamp=task.timestamp, box=None if box is None else rect.box(box),
+                    key=task.key, take=task.take_uid)
 
-            sc = Sidecar(task.sidecar)
-            truth = sc.truth(idx, sc.gt["actions"][0])
-        return Clip(np.ascontiguousarray(rgb), K, times, idx, self.fps, mask=masks[0], masks=masks,
-                    T_world_camera=T_wc, T_world_object=T_wo, object_name=task.object_name,
-                    timestamp=task.timestamp, truth=truth)
+    def rectifier(self, task: ClipTask, calib: dict | None = None, width: int | None = None, where: str = ""):
+        """The map from the clip tar's sensor-orientation fisheye images to the clip's upright pinhole frames."""
+        import cv2
+        from egotraj_builders.readers.aria import Rectifier, scale_params
+
+        if calib is None or width is None:
+            f0 = read_clip_tar(task.media)[0]
+            calib = f0["cameras"][STREAM]["calibration"]
+            width = cv2.imdecode(np.frombuffer(f0["image"], np.uint8), cv2.IMREAD_COLOR).shape[1]
+        kind, p = str(calib.get("projection_model_type", "")), np.asarray(calib.get("projection_params", []), float)
+        if not kind.endswith("FISHEYE624") or len(p) not in (15, 16):
+            raise ValueError(f"{where or task.media}: camera {STREAM} field 'projection_model_type' must be "
+                             f"CameraModelType.FISHEYE624 with 15 or 16 parameters, got {kind!r} with {len(p)}")
+        params = scale_params(p, width / float(calib["image_width"]))
+        return Rectifier(params, (width, width), f_out=self.pinhole_focal * width / 1408, upright=True)
 
 
 def _modal_mask(instance: dict, shape: tuple[int, int]) -> np.ndarray:
     """The instance's modal mask in the RGB stream (all False where HOT3D has none: not visible)."""
     m = instance.get("masks_modal", {}).get(STREAM)
     return rle_decode(m["rle"], m["height"], m["width"]) if m else np.zeros(shape, bool)
-
-
-def _intrinsics(calib: dict, rgb: np.ndarray):
-    kind = str(calib.get("projection_model_type", ""))
-    p = calib["projection_params"]
-    if kind.endswith("PINHOLE"):
-        fx, fy, cx, cy = p[:4]
-        return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]]), rgb
-    if kind.endswith("FISHEYE624"):
-        from egotraj_builders.readers.aria import Rectifier, scale_params
-
-        rect = Rectifier(scale_params(p, rgb.shape[2] / calib["image_width"]), (rgb.shape[2], rgb.shape[1]))
-        return rect.K, np.stack([rect.image(f) for f in rgb])
-    raise ValueError(f"unsupported HOT3D camera model {kind!r}")
 
 
 # --------------------------------------------------------------------------- full-sequence CSV layout

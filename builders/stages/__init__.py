@@ -1,0 +1,1 @@
+"""The extraction stages, one module each; ``egotraj_builders.registry`` names their backends."""

@@ -18,7 +18,7 @@ class SupportPlaneCalibration:
     fractions).
     """
 
-    NESTED_PARAMS: ClassVar[dict] = {"photometric": "egotraj_builders.stages.support_plane:photometric_plane"}
+    NESTED_PARAMS: ClassVar[dict] = {"photometric": "egotraj_builders.stages.photometric_plane:photometric_plane"}
 
     def __init__(self, *, scale: Literal["auto", "first", "plane", "photometric"] = "auto", ring_px: int = 20,
                  gap_px: int = 4, band: float = 0.05, min_pixels: int = 300, min_support: float = 0.5,

@@ -1,4 +1,6 @@
-"""Point-cloud helpers with deterministic output order (Open3D's voxel_down_sample is not:
+"""Point-cloud helpers with deterministic output order.
+
+Point-cloud helpers with deterministic output order (Open3D's voxel_down_sample is not:
 its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
 breaks byte-identical rebuilds).
 """

@@ -60,10 +60,11 @@ class DepthAnythingDepth:
     """
 
     def __init__(self, *, model: str | None = None, device: str = "cpu", batch_size: int = 8):
-        """Check that a checkpoint is named (the weights are loaded on first use)."""
-        if not model:
-            raise ValueError("depth backend 'depth_anything' needs model=<path or Hub id of a metric "
-                             "Depth Anything checkpoint> (set it in --backends or EGOTRAJ_DEPTH_MODEL)")
+        """Check the checkpoint (a local transformers directory, or a cached Hub id offline); weights load on use."""
+        from egotraj_builders.model_refs import check_checkpoint
+
+        check_checkpoint(model, "depth backend 'depth_anything' model", "set EGOTRAJ_DEPTH_MODEL to a metric "
+                         "Depth Anything checkpoint, or depth.params.model in --backends")
         self.model_id, self.device, self.batch_size = model, device, int(batch_size)
         self._model = self._processor = None
 

@@ -27,10 +27,13 @@ class GroundedSamSegmenter:
 
     def __init__(self, *, detector: str | None = None, segmenter: str | None = None, box_threshold: float = 0.25,
                  text_threshold: float = 0.25, device: str = "cpu"):
-        """Check that both checkpoints are named (the weights are loaded on first use)."""
-        if not detector or not segmenter:
-            raise ValueError("segmentation 'grounded_sam' needs detector=<Grounding DINO path or Hub id> and "
-                             "segmenter=<SAM path or Hub id> (set them in --backends)")
+        """Check both checkpoints (local transformers directories, or cached Hub ids offline); weights load on use."""
+        from egotraj_builders.model_refs import check_checkpoint
+
+        check_checkpoint(detector, "segmentation 'grounded_sam' detector", "set EGOTRAJ_DETECTOR_MODEL to a Grounding "
+                         "DINO checkpoint, or segment.params.detector in --backends")
+        check_checkpoint(segmenter, "segmentation 'grounded_sam' segmenter", "set EGOTRAJ_SAM_MODEL to a SAM "
+                         "checkpoint, or segment.params.segmenter in --backends")
         self.detector_id, self.segmenter_id = detector, segmenter
         self.box_threshold, self.text_threshold, self.device = box_threshold, text_threshold, device
         self._models = None

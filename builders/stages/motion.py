@@ -43,7 +43,9 @@ class MotionInputs:
 
 @dataclass
 class MotionFit:
-    """``motions`` (T, 4, 4) with ``p(t) = M(t) p(0)`` (None when the fit could not start: ``drop`` says why),
+    """The result of the rigid-motion fit.
+
+    ``motions`` (T, 4, 4) with ``p(t) = M(t) p(0)`` (None when the fit could not start: ``drop`` says why),
     per step ``track_kept`` (fraction of the first frame's tracked points), the number of first-frame points
     ``n_points``, per-step ``quality`` arrays, and ``support`` (T,): the refinement fitness where a
     refinement against the first frame was accepted (what pins a step whose tracks were lost), or None.

@@ -59,9 +59,15 @@ def scene_cloud(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray, dynamic: np.n
     return make_cloud(pts[valid], rgb[valid].astype(np.float64) / 255.0, voxel=voxel, normal_radius=2.5 * voxel)
 
 
-def global_registration(src, tgt, p: RegistrationParams) -> np.ndarray:
-    """FPFH features + RANSAC feature matching: a coarse ``T_tgt_from_src``."""
+MIN_POINTS = 30  # a cloud with fewer points (no depth there, everything masked) cannot be registered
+
+
+def global_registration(src, tgt, p: RegistrationParams) -> np.ndarray | None:
+    """FPFH features + RANSAC feature matching: a coarse ``T_tgt_from_src``; None if a cloud is too sparse."""
     import open3d as o3d
+
+    if min(len(src.points), len(tgt.points)) < MIN_POINTS:
+        return None
 
     reg = o3d.pipelines.registration
     feats = []
@@ -85,7 +91,11 @@ def colored_icp(src_levels, tgt_levels, init: np.ndarray, p: RegistrationParams)
 
     reg = o3d.pipelines.registration
     T, fit, rmse = init, 0.0, float("nan")
+    if init is None:
+        return np.eye(4), 0.0, float("nan")
     for (s, t), voxel in zip(zip(src_levels, tgt_levels), p.icp_voxels):
+        if min(len(s.points), len(t.points)) < MIN_POINTS or not (s.has_normals() and t.has_normals()):
+            return T, 0.0, float("nan")
         dist = p.icp_dist_factor * voxel
         kernel = reg.TukeyLoss(k=p.kernel_k) if p.kernel_k > 0 else reg.L2Loss()
         crit = reg.ICPConvergenceCriteria(p.icp_relative, p.icp_relative, p.icp_iterations)

@@ -1,4 +1,6 @@
-"""Rotation and position from tracked 3D points: robust SVD (Kabsch) fits, refinement against the
+"""Rotation and position from tracked 3D points.
+
+Rotation and position from tracked 3D points: robust SVD (Kabsch) fits, refinement against the
 first frame's object cloud, and the minimal oriented bounding box.
 
 Everything is in first-frame camera coordinates (OpenCV axes, metres). ``M(t)`` is the rigid motion

@@ -16,7 +16,7 @@ object rests on (a table, a counter) is a plane that is static in the first fram
 The plane fitted to the depth has the depth's own scale error, so by default the fields are normalised
 to frame 0's scale at the object (only tilt and drift are removed). When the camera poses are metric and
 independent of the depth (given: Aria MPS, HOT3D headset poses), the plane's true distance is
-observable: :func:`photometric_plane` aligns the first frame's table pixels with every later frame
+observable: :func:`~egotraj_builders.stages.photometric_plane.photometric_plane` aligns the first frame's table pixels with every later frame
 through the plane-induced warp (the poses' translation gives parallax) and solves for the plane's
 ``n / d``; the fields then bring every frame to metric depth near the object.
 
@@ -35,7 +35,9 @@ from egotraj_data.geometry import backproject_depth, backproject_pixels
 
 @dataclass
 class PlaneCalibration:
-    """The support plane ``n·X = d`` in first-frame coordinates (metres), and per frame the affine field
+    """The support-plane depth calibration of a clip.
+
+    The support plane ``n·X = d`` in first-frame coordinates (metres), and per frame the affine field
     ``[a, b, c]`` (T, 3) over u' = u / W - 0.5, v' = v / H - 0.5, the pixels it used (T,), and whether it
     was applied (T,). ``plane`` is None when no support plane was found (nothing is changed).
     """
@@ -98,7 +100,9 @@ def _plane_lsq(points: np.ndarray) -> tuple[np.ndarray, float]:
 def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, ring_px: int = 60,
                   inlier_m: float = 0.01, refine_m: float = 0.02, min_inliers: int = 500,
                   min_fraction: float = 0.1, seed: int = 0):
-    """The plane under the object in the first frame: RANSAC on the ring around it, then least squares
+    """Find the support plane under the object.
+
+    The plane under the object in the first frame: RANSAC on the ring around it, then least squares
     over every static point of the frame within ``refine_m`` of it (twice). None when not found, or when
     the plane holds less than ``min_fraction`` of the frame's static points (a pot's rim under a lid is
     no support plane to calibrate against).
@@ -123,169 +127,6 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, rin
             return None
         n, d = _plane_lsq(allp[near])
     return n, d
-
-
-def _blurred(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Blurred grey frames (T, H, W) float32 and their x / y derivatives (intensity per pixel)."""
-    import cv2
-
-    g = np.stack([cv2.GaussianBlur(f, (0, 0), sigma).astype(np.float32) for f in gray])
-    gx = np.stack([cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8 for f in g])
-    gy = np.stack([cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8 for f in g])
-    return g, gx, gy
-
-
-def _table_pixels(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, float], moving0: np.ndarray,
-                  band: float, edge_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(v, u)`` of the first frame's pixels on the plane (within ``band`` of it, relative), static, and at
-    least ``edge_px`` away from anything that is not (an occluding contour's gradient does not move with it).
-    """
-    import cv2
-
-    n, d = plane
-    pts, valid = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
-    with np.errstate(invalid="ignore"):
-        on = valid & ~moving0 & (np.abs(np.nan_to_num(pts @ n - d, nan=np.inf)) < band * d)
-    on = cv2.erode(on.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * edge_px + 1,) * 2))
-    return np.nonzero(on)
-
-
-def _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth):
-    """One Gauss-Newton step's ``(A, b, weighted RSS, pixels used)`` of the photometric plane fit at ``m = n / d``.
-
-    ``r``: the table pixels' rays (z = 1) and ``I0`` their frame-0 intensities; ``grads``: the blurred frames
-    and their x / y derivatives by frame; ``inv``: ``T_t_from_first`` per frame. A pixel is skipped in a frame
-    where it leaves the image, falls on ``moving`` or lies behind the depth there (an occluder).
-    """
-    import cv2
-
-    g, gx, gy = grads
-    H, W = depth.shape[1:]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
-    X0 = r / (r @ m)[:, None]
-    for t in frames:
-        R, tt = inv[t][:3, :3], inv[t][:3, 3]
-        Xt = X0 @ R.T + tt
-        z = Xt[:, 2]
-        u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
-        ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
-        ui, vi = np.clip(np.rint(u), 0, W - 1).astype(int), np.clip(np.rint(v), 0, H - 1).astype(int)
-        with np.errstate(invalid="ignore"):
-            ok &= ~moving[t][vi, ui] & ~(depth[t][vi, ui] < 0.95 * z)
-        if ok.sum() < 100:
-            continue
-        mu, mv = u[ok].astype(np.float32)[:, None], v[ok].astype(np.float32)[:, None]
-        It, Gx, Gy = (cv2.remap(img, mu, mv, cv2.INTER_LINEAR)[:, 0] for img in (g[t], gx[t], gy[t]))
-        gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
-        res = gain * It + bias - I0[ok]
-        w = _huber_weights(res, 1.5, eps=1e-6)
-        zt, X, Xo = z[ok], Xt[ok], X0[ok]
-        dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt, -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
-        J = -((dIdX @ R) * Xo).sum(1)[:, None] * Xo  # d I / d m, as dX0/dm = -X0 X0^T
-        A += (J * w[:, None]).T @ J
-        b += (J * w[:, None]).T @ res
-        wrss, used = wrss + float((w * res**2).sum()), used + len(res)
-    return A, b, wrss, used
-
-
-def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plane: tuple[np.ndarray, float],
-                      depth: np.ndarray, moving: np.ndarray, *, frame_step: int = 2, max_pixels: int = 20000,
-                      blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
-                      edge_px: int = 6, min_pixels: int = 2000, max_change: float = 0.1,
-                      max_rel_sd: float = 0.005) -> tuple[tuple[np.ndarray, float] | None, dict]:
-    """The support plane in metric units, from the images and metric camera poses.
-
-    A first-frame pixel ``x`` on the plane ``m·X = 1`` (``m = n / d``) is the point ``X = r / (m·r)``
-    on its ray ``r``; the poses carry it into frame t. Gauss-Newton on ``m`` minimises the robust
-    (Huber) photometric difference between frame 0 and every ``frame_step``-th frame (a gain and bias
-    per frame for exposure), coarse to fine over ``blurs`` (Gaussian sigmas, px). The depth's own plane
-    is the start; its table pixels (within ``band`` of it, ``edge_px`` away from anything else so no
-    occluding contour is mistaken for texture, not ``moving``) are the measurements, the most textured
-    ``max_pixels`` of them; a pixel is skipped in frame t where it falls on ``moving[t]`` or the depth
-    there is more than 5 % in front of the plane (an occluder).
-
-    Only the poses' translation makes the distance observable (``d`` scales the parallax), so the fit
-    is rejected, returning ``(None, report)``, when fewer than ``min_pixels`` pixels are usable, when the
-    plane's distance at the object moves by more than ``max_change``, or when its relative standard
-    error exceeds ``max_rel_sd`` (a camera that only rotates).
-
-    Assumptions: a textured, roughly Lambertian support surface (a gain and bias per frame absorb
-    exposure changes), rectified pinhole frames (``K``), global shutter. A texture-less or glossy table
-    gives too few usable pixels or an unobservable fit, and the caller keeps the depth's own scale.
-
-    Args:
-        images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey).
-        K: (3, 3) intrinsics. poses: (T, 4, 4) ``T_first_from_t``, metres.
-        plane: ``(n, d)`` with ``n·X = d`` in first-frame coordinates (from :func:`support_plane`).
-        depth: (T, H, W) metres, NaN = none. moving: (T, H, W) bool, the object's hull per frame.
-
-    Returns:
-        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd`` and ``change``.
-    """
-    import cv2
-
-    n, d = np.asarray(plane[0], float), float(plane[1])
-    if d < 0:
-        n, d = -n, -d
-    T, H, W = depth.shape
-    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan")}
-    vv, uu = _table_pixels(depth[0], K, (n, d), moving[0], band, edge_px)
-    if len(uu) < min_pixels or T < 2:
-        return None, report
-    rays_all = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # z = 1
-    inv = np.linalg.inv(poses)  # camera t from first
-    frames = list(range(frame_step, T, frame_step)) or [T - 1]
-    used_frames = [0, *frames]  # only these are converted, blurred and kept (memory: 3 float maps a frame)
-    gray = np.stack([cv2.cvtColor(images[t], cv2.COLOR_RGB2GRAY) if images[t].ndim == 3 else images[t]
-                     for t in used_frames])
-    m, A, wrss, used, r = n / d, np.zeros((3, 3)), 0.0, 0, rays_all[:0]
-    for sigma in blurs:
-        g, gx, gy = (dict(zip(used_frames, a)) for a in _blurred(gray, sigma))
-        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
-        r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
-        m, A, wrss, used = _gauss_newton(m, r, I0, frames, (g, gx, gy), inv, K, moving, depth, iters, min_pixels)
-        if m is None:
-            return None, report
-    (n_new, d_new), rel_sd, change = _fit_uncertainty(m, A, wrss, used, (n, d), moving[0], K)
-    report.update(pixels=len(r), frames=len(frames), rel_sd=float(rel_sd), change=float(change))
-    if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
-        return None, report
-    return (n_new, float(d_new)), report
-
-
-def _gauss_newton(m, r, I0, frames, grads, inv, K, moving, depth, iters: int, min_pixels: int):
-    """Up to ``iters`` damped Gauss-Newton steps on ``m = n / d`` (at most 5 % a step: no leap where ``A`` is
-    flat); ``(m, A, weighted RSS, pixels)``, with ``m`` None when fewer than ``min_pixels`` pixels are usable."""
-    A, wrss, used = np.zeros((3, 3)), 0.0, 0
-    for _ in range(iters):
-        A, b, wrss, used = _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth)
-        if used < min_pixels:
-            return None, A, wrss, used
-        delta = -np.linalg.lstsq(A, b, rcond=None)[0]
-        step = np.linalg.norm(delta) / np.linalg.norm(m)
-        m = m + delta * min(1.0, 0.05 / max(step, 1e-12))
-        if np.abs(delta).max() < 1e-7 * np.linalg.norm(m):
-            break
-    return m, A, wrss, used
-
-
-def _fit_uncertainty(m, A, wrss: float, used: int, start: tuple[np.ndarray, float], moving0, K):
-    """The fitted plane ``(n, d)``, the relative standard error of ``d`` (inf when ``A`` is singular: no
-    parallax makes the distance unobservable), and the relative change of the plane's depth at the object.
-    """
-    H, W = moving0.shape
-    n, d = start
-    d_new = 1.0 / np.linalg.norm(m)
-    n_new = m * d_new
-    grad = -m / np.linalg.norm(m) ** 3  # d d / d m
-    ray = backproject_pixels(np.array(_centroid(moving0) or (W / 2, H / 2)), 1.0, K)
-    with np.errstate(all="ignore"):
-        ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12
-        var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
-        rel_sd = np.sqrt(var) / d_new if np.isfinite(var) and var >= 0 else np.inf
-        change = (d_new / (ray @ n_new)) / (d / (ray @ n)) - 1
-    return (n_new, d_new), rel_sd, change
 
 
 def _frame_field(depth_t, pose_t, plane, moving_t, grid, ring_px: int, gap_px: int, band: float,
@@ -324,7 +165,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
       at the object (which a plane fitted to the same depth cannot know) is kept and every other
       frame is brought to it; only tilt and drift are removed;
     - ``"plane"``: the plane's own scale (the depth's scale averaged over the table);
-    - ``"photometric"``: the plane's metric distance measured by :func:`photometric_plane` from
+    - ``"photometric"``: the plane's metric distance measured by ``photometric_plane.photometric_plane`` from
       ``images`` and the poses, which must then be metric and independent of the depth; where that fit
       is rejected, ``"first"``; frames the calibration skips take the nearest calibrated frame's
       correction at its object, so the scale does not jump;
@@ -335,7 +176,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     held in front of a wall), or when the field departs from 1 by more than ``max_correction`` there.
     The plane itself is fitted on a wider ring, ``plane_ring_px`` around the first frame's object
     (:func:`support_plane`), the fields on ``ring_px`` around each frame's. ``photometric``: keyword
-    arguments of :func:`photometric_plane`.
+    arguments of ``photometric_plane.photometric_plane``.
     """
     if scale not in ("auto", "first", "plane", "photometric"):
         raise ValueError(f"scale must be 'auto', 'first', 'plane' or 'photometric', got {scale!r}")
@@ -352,6 +193,8 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
         return out, PlaneCalibration(None, coeffs, n_px, applied, "none")
     report = None
     if scale == "photometric":
+        from egotraj_builders.stages.photometric_plane import photometric_plane
+
         metric, report = photometric_plane(images, K, poses, plane, depth, moving, **(photometric or {}))
         plane, scale = (metric, "photometric") if metric is not None else (plane, "first")
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
@@ -371,8 +214,11 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
 
 
 def _apply_fields(out, depth, coeffs, applied, basis, moving, scale: str) -> None:
-    """Rescale ``out`` (in place) by each calibrated frame's field; normalise to frame 0's scale at the object
-    (``first``), or give skipped frames the nearest calibrated frame's scale (``photometric``)."""
+    """Apply the per-frame depth fields.
+
+    Rescale ``out`` (in place) by each calibrated frame's field; normalise to frame 0's scale at the object
+    (``first``), or give skipped frames the nearest calibrated frame's scale (``photometric``).
+    """
     H, W = depth.shape[1:]
 
     def at_object(t: int) -> float:

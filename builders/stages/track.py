@@ -16,7 +16,9 @@ import numpy as np
 
 @dataclass
 class Tracks:
-    """Tracked points: ``uv`` (T, N, 2) pixels (NaN once lost), ``visible`` (T, N) bool, optional
+    """Tracked points of one clip.
+
+    Tracked points: ``uv`` (T, N, 2) pixels (NaN once lost), ``visible`` (T, N) bool, optional
     ``xyz`` (T, N, 3) camera-frame points when the tracker gives 3D directly.
     """
 

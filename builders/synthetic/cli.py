@@ -7,6 +7,7 @@ from pathlib import Path
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
+    """Arguments of ``egotraj synth``."""
     sub = p.add_subparsers(dest="layout", metavar="LAYOUT", required=True)
     for name, count, help_ in (("egoexo4d", "--takes", "takes in the Ego-Exo4D layout"),
                                ("hot3d", "--clips", "clips in the HOT3D-Clips layout"),
@@ -33,6 +34,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Write a synthetic raw set in the chosen layout."""
     from egotraj_builders.synthetic.world import TakeConfig
 
     if args.size < 16 or args.size > 1408:

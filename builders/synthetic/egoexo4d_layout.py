@@ -2,10 +2,13 @@
 
 ``takes.json``, ``annotations/atomic_descriptions_{train,val}.json`` (real nesting and field names,
 flags as bools and as "0"/"1" strings, ``subject`` and ``narration_subject`` both used, a rejected
-annotation and other-subject descriptions that readers must skip),
-``takes/<take_name>/frame_aligned_videos/<ego cam>_214-1.mp4`` (30 fps, square, rotated 90° clockwise
-from the sensor as the real MP4 is), ``takes/<take_name>/calibration/<ego cam>_214-1.json`` (a pinhole
-calibration of the sensor-orientation image) and the ``ground_truth/`` sidecar.
+annotation, other-subject, not-ego-visible and unsure descriptions that readers must skip),
+``takes/<take_name>/frame_aligned_videos/<ego cam>_214-1.mp4`` (30 fps, square: the FISHEYE624 sensor image
+turned 90° clockwise, as the real MP4 is), ``takes/<take_name>/trajectory/online_calibration.jsonl`` (native
+1408² RGB parameters, ``T_Device_Camera``) and ``closed_loop_trajectory.csv`` (1 kHz ``T_world_device``, device
+clock), ``captures/<capture>/timesync.csv`` (each take frame's device time) and the ``ground_truth/`` sidecar
+(depth and instances in the sensor's fisheye pixels). Nothing the real release lacks is written outside
+``ground_truth/``.
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from egotraj_builders.synthetic.io import Mp4Writer, write_json
+from egotraj_builders.synthetic import aria_device as aria
+from egotraj_builders.synthetic.io import Mp4Writer, write_bytes, write_json
+from egotraj_builders.synthetic.render import Renderer
 from egotraj_builders.synthetic.sidecar import write_frame_truth, write_take_truth
 from egotraj_builders.synthetic.world import OTHER_SCENARIOS, PAPER_SCENARIOS, TakeConfig, sample_take
 from tqdm import tqdm
@@ -81,10 +86,38 @@ def _descriptions(take, rng) -> list[dict]:
         out.append({"text": a.text, "timestamp": round(a.timestamp, 5), subj_key: "C",
                     "ego_visible": _flag(True, rng), "unsure": _flag(False, rng),
                     "best_exo": {"raw_cam_id": "1", "cam_id": "cam01"}})
-    # something someone else does: readers must skip descriptions whose subject is not the wearer
-    out.append({"text": "The man X looks at the table.", "timestamp": round(float(take.duration_s / 2), 5),
-                "subject": "O", "ego_visible": _flag(True, rng), "unsure": _flag(False, rng), "best_exo": None})
+    # what readers must skip (the paper's selection): someone else's action, one the ego camera does not see,
+    # and one the annotator was unsure of
+    mid = round(float(take.duration_s / 2), 5)
+    out.append({"text": "The man X looks at the table.", "timestamp": mid, "subject": "O",
+                "ego_visible": _flag(True, rng), "unsure": _flag(False, rng), "best_exo": None})
+    out.append({"text": "C scratches his head.", "timestamp": mid + 0.1, "subject": "C",
+                "ego_visible": _flag(False, rng), "unsure": _flag(False, rng), "best_exo": None})
+    out.append({"text": "C touches the chair.", "timestamp": mid + 0.2, "narration_subject": "C",
+                "ego_visible": _flag(True, rng), "unsure": _flag(True, rng), "best_exo": None})
     return sorted(out, key=lambda d: d["timestamp"])
+
+
+def _annotations(take, rng, k: int) -> list[dict]:
+    """The take's annotation list.
+
+    The take's annotation list: a rejected one first for odd takes, then the accepted one, and for every
+    third take a second accepted annotator's copy (readers use one annotation per take: the first accepted).
+    """
+    annotation = {"annotation_uid": _uid(rng), "annotator_id": str(int(rng.integers(10**6))),
+                  "rejected": False, "reject_reason": None, "descriptions": _descriptions(take, rng)}
+
+    def copy(text_from: str, text_to: str, **kw) -> dict:
+        return {**annotation, "annotation_uid": _uid(rng), "annotator_id": str(int(rng.integers(10**6))), **kw,
+                "descriptions": [dict(d, text=d["text"].replace(text_from, text_to, 1),
+                                      timestamp=round(d["timestamp"] + 0.0004, 5)) for d in annotation["descriptions"]]}
+
+    out = [annotation]
+    if k % 2 == 1:
+        out.insert(0, copy("C ", "C quickly ", rejected=True, reject_reason="low quality"))
+    if k % 3 == 0:
+        out.append(copy("C ", "C carefully "))
+    return out
 
 
 def write_egoexo4d(out: Path, takes: int, seed: int, config: TakeConfig | None = None, *,
@@ -105,15 +138,13 @@ def write_egoexo4d(out: Path, takes: int, seed: int, config: TakeConfig | None =
         cam = "aria02" if k % 3 == 2 else "aria01"
         entry = _take_entry(k, rng, scen, cam)
         take = sample_take(int(rng.integers(2**31)), replace(cfg, actions=1 if other else cfg.actions))
+        entry["timesync_start_idx"] = 5 + 3 * k  # the capture's rows before this take
+        entry["timesync_end_idx"] = entry["timesync_start_idx"] + take.n_frames + 1
+        entry["capture"]["has_trajectory"] = True
         _write_take_media(out, entry, take, cam, progress)
         entries.append(entry)
-        annotation = {"annotation_uid": _uid(rng), "annotator_id": str(int(rng.integers(10**6))),
-                      "rejected": False, "reject_reason": None, "descriptions": _descriptions(take, rng)}
-        rejected = {**annotation, "annotation_uid": _uid(rng), "rejected": True, "reject_reason": "low quality",
-                    "descriptions": [dict(d, text=d["text"].replace("C ", "C quickly ", 1))
-                                     for d in annotation["descriptions"]]}
         split = "val" if k in val_idx else "train"
-        ann[split][entry["take_uid"]] = [annotation] + ([rejected] if k % 2 == 1 else [])
+        ann[split][entry["take_uid"]] = _annotations(take, rng, k)
     write_json(out / "takes.json", entries)
     for split, split_anns in ann.items():
         cam_map = {e["take_uid"]: {"1": "cam01"} for e in entries if e["take_uid"] in split_anns}
@@ -126,19 +157,48 @@ def write_egoexo4d(out: Path, takes: int, seed: int, config: TakeConfig | None =
 def _write_take_media(out: Path, entry: dict, take, cam: str, progress: bool) -> None:
     c = take.config
     take_dir = out / entry["root_dir"]
-    K = take.K
-    write_json(take_dir / "calibration" / f"{cam}_{RGB_STREAM}.json", {
-        "model": "pinhole", "label": "camera-rgb", "stream_id": RGB_STREAM, "image_orientation": "sensor",
-        "note": "pinhole intrinsics of the sensor-orientation image; the MP4 is rotated 90 degrees clockwise",
-        "width": c.width, "height": c.height, "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]})
+    size = c.width
+    renderer = Renderer(np.eye(3), size, size, ss=c.supersample, threads=c.threads, fisheye=aria.rgb_params(size),
+                        valid_radius=aria.RGB_VALID_RADIUS_1408 * size / 1408)
+    sensor = aria.sensor_poses(take.camera)
     gt_root = out / "ground_truth" / entry["take_name"]
     write_take_truth(gt_root, take, {"take_uid": entry["take_uid"], "ego_cam": cam,
-                                     "video": f"{entry['root_dir']}/frame_aligned_videos/{cam}_{RGB_STREAM}.mp4"})
-    video = Mp4Writer(take_dir / "frame_aligned_videos" / f"{cam}_{RGB_STREAM}.mp4", (c.height, c.width), c.fps)
+                                     "video": f"{entry['root_dir']}/frame_aligned_videos/{cam}_{RGB_STREAM}.mp4",
+                                     "raw_camera": {"model": "FISHEYE624", "params": aria.rgb_params(size).tolist(),
+                                                    "image_orientation": "sensor", "width": size, "height": size}},
+                     sensor=sensor)
+    _write_mps(take_dir / "trajectory", take)
+    _write_timesync(out / entry["capture"]["root_dir"] / "timesync.csv", take, cam, entry)
+    video = Mp4Writer(take_dir / "frame_aligned_videos" / f"{cam}_{RGB_STREAM}.mp4", (size, size), c.fps)
     try:
         for i in tqdm(range(take.n_frames), desc=f"render {entry['take_name']}", leave=False, disable=not progress):
-            frame = take.render_frame(i)
+            frame = take.render(i, renderer, sensor[i])
             video.write(np.rot90(frame.rgb, k=-1))  # sensor -> MP4: 90 degrees clockwise
             write_frame_truth(gt_root, i, frame)
     finally:
         video.close()
+
+
+def device_ns(take, times_s: np.ndarray) -> np.ndarray:
+    """Device-clock nanoseconds of take times (seconds): the device clock runs from a fixed origin."""
+    return aria.DEVICE_CLOCK_ORIGIN_NS + np.round(np.asarray(times_s) * 1e9).astype(np.int64)
+
+
+def _write_mps(folder: Path, take) -> None:
+    """MPS outputs of the take: a 1 kHz closed-loop trajectory (0.2 s beyond either end) and the calibration."""
+    t = np.arange(-0.2, take.duration_s + 0.2, 0.001)
+    us = device_ns(take, t) // 1000
+    write_bytes(folder / "closed_loop_trajectory.csv", aria.closed_loop_csv(us, aria.device_poses(take.head.poses(t))).encode())
+    write_bytes(folder / "online_calibration.jsonl", aria.online_calibration_lines([int(us[0]), int(us[len(us) // 2])]).encode())
+
+
+def _write_timesync(path: Path, take, cam: str, entry: dict) -> None:
+    """The capture's ``timesync.csv``: the take's frames are rows ``timesync_start_idx + 1 .. end_idx - 1``."""
+    start = entry["timesync_start_idx"]
+    n_rows = start + take.n_frames + 2
+    frame_times = (np.arange(n_rows) - start - 1) / take.config.fps  # row start + 1 is take frame 0
+    ns = device_ns(take, frame_times)
+    col = f"{cam}_{RGB_STREAM}_capture_timestamp_ns"
+    lines = [f"{cam}_pts,{cam}_frame_number,{col},cam01_pts,cam01_frame_number"]
+    lines += [f"{r / 30:.6f},{r},{ns[r]},{r / 30:.6f},{r}" for r in range(n_rows)]
+    write_bytes(path, ("\n".join(lines) + "\n").encode())

@@ -1,16 +1,14 @@
 """Write synthetic clips in the HOT3D-Clips layout (``egotraj synth hot3d``).
 
-``clip-%06d.tar`` with per-frame members ``%06d.image_214-1.jpg`` (sensor orientation, as HOT3D stores
-images), ``%06d.cameras.json`` (``T_world_from_camera`` as ``quaternion_wxyz`` + ``translation_xyz``,
-calibration with ``image_width`` / ``image_height`` / ``projection_params``), ``%06d.objects.json``
-(keyed by BOP id: ``T_world_from_object``, ``boxes_amodal``, ``masks_modal`` as HOT3D RLE,
+``clip-%06d.tar`` with per-frame members ``%06d.image_214-1.jpg`` (the FISHEYE624 sensor image, sensor
+orientation, as HOT3D stores images), ``%06d.cameras.json`` (the sensor camera's ``T_world_from_camera`` as
+``quaternion_wxyz`` + ``translation_xyz``; calibration ``CameraModelType.FISHEYE624`` with 15
+``projection_params`` for the stored image size, ``T_device_from_camera``), ``%06d.objects.json`` (keyed by BOP
+id: ``T_world_from_object``, ``boxes_amodal`` and ``masks_modal`` (HOT3D RLE) in fisheye pixels,
 ``visibilities_modeled``) and ``%06d.info.json``; plus ``object_models/obj_%06d.glb`` (metres),
-``models_info.json``, ``clip_definitions.json``, ``clip_splits.json`` and the ``ground_truth/`` sidecar.
-
-Calibration note: real Aria clips carry a FISHEYE624 model; the synthetic camera is an undistorted
-pinhole, written as ``"projection_model_type": "CameraModelType.PINHOLE"`` with ``[fx, fy, cx, cy]``.
-Amodal masks are not written (they need a render per object); ``boxes_amodal`` come from the
-projected mesh vertices.
+``models_info.json``, ``clip_definitions.json``, ``clip_splits.json`` (a Quest 3 clip id listed too, without
+a tar: readers skip Quest 3) and the ``ground_truth/`` sidecar. Amodal masks are not written (they need a render
+per object); ``boxes_amodal`` are the fisheye projections of the mesh vertices.
 """
 
 from __future__ import annotations
@@ -20,12 +18,14 @@ from pathlib import Path
 
 import numpy as np
 from egotraj_builders.images import jpeg_bytes
+from egotraj_builders.synthetic import aria_device as aria
 from egotraj_builders.synthetic.io import JPEG_QUALITY, TarWriter, rle_encode, write_json
+from egotraj_builders.synthetic.render import Renderer
 from egotraj_builders.synthetic.sidecar import write_frame_truth, write_take_truth
 from egotraj_builders.synthetic.world import TakeConfig, sample_take
 from tqdm import tqdm
 
-from egotraj_data.geometry import matrix_to_quat, project, xyzw_to_wxyz
+from egotraj_data.geometry import matrix_to_quat, xyzw_to_wxyz
 
 STREAM = "214-1"
 #: synthetic category -> HOT3D object names with their real BOP ids
@@ -97,29 +97,37 @@ def write_hot3d(out: Path, clips: int, seed: int, config: TakeConfig | None = No
         ids.append(clip_id)
     write_json(out / "models_info.json", models_info)
     write_json(out / "clip_definitions.json", definitions)
-    write_json(out / "clip_splits.json", {"train": {"Aria": ids, "Quest3": []}, "test_bop": {"Aria": [], "Quest3": []}})
+    quest = [first_clip_id + clips]  # listed, no tar: a Quest 3 clip (mono cameras only) the readers must skip
+    write_json(out / "clip_splits.json", {"train": {"Aria": ids, "Quest3": quest},
+                                          "test_bop": {"Aria": [], "Quest3": []}})
     return {"clips": ids}
 
 
 def _write_clip_tar(out, clip_id, take, bop, seq, stamps, progress) -> None:
-    c, K = take.config, take.K
+    c = take.config
+    params = aria.rgb_params(c.width)
     calib = {"label": "camera-rgb", "stream_id": STREAM, "serial_number": "synthetic-0001",
              "image_width": c.width, "image_height": c.height,
-             "projection_model_type": "CameraModelType.PINHOLE",
-             "projection_params": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
-             "T_device_from_camera": _pose_dict(np.eye(4)), "max_solid_angle": 1.2}
+             "projection_model_type": "CameraModelType.FISHEYE624", "projection_params": params.tolist(),
+             "T_device_from_camera": _pose_dict(aria.T_DEVICE_RGB), "max_solid_angle": 1.0}
+    renderer = Renderer(np.eye(3), c.width, c.height, ss=c.supersample, threads=c.threads, fisheye=params,
+                        valid_radius=aria.RGB_VALID_RADIUS_1408 * c.width / 1408)
+    sensor = aria.sensor_poses(take.camera)
     gt_root = out / "ground_truth" / f"clip-{clip_id:06d}"
-    write_take_truth(gt_root, take, {"clip_id": clip_id, "bop_ids": {k: v[0] for k, v in bop.items()}})
+    write_take_truth(gt_root, take, {"clip_id": clip_id, "bop_ids": {k: v[0] for k, v in bop.items()},
+                                     "raw_camera": {"model": "FISHEYE624", "params": params.tolist(),
+                                                    "image_orientation": "sensor", "width": c.width,
+                                                    "height": c.height}}, sensor=sensor)
     tar = TarWriter(out / "train_aria" / f"clip-{clip_id:06d}.tar")
     try:
         for i in tqdm(range(take.n_frames), desc=f"render clip-{clip_id:06d}", leave=False, disable=not progress):
-            frame = take.render_frame(i)
+            frame = take.render(i, renderer, sensor[i])
             write_frame_truth(gt_root, i, frame)
             key = f"{i:06d}"
             tar.add(f"{key}.image_{STREAM}.jpg", jpeg_bytes(frame.rgb, JPEG_QUALITY))
-            cams = {STREAM: {"calibration": calib, "T_world_from_camera": _pose_dict(take.camera[i])}}
+            cams = {STREAM: {"calibration": calib, "T_world_from_camera": _pose_dict(sensor[i])}}
             tar.add(f"{key}.cameras.json", _js(cams))
-            tar.add(f"{key}.objects.json", _js(_objects(take, bop, i, frame, K)))
+            tar.add(f"{key}.objects.json", _js(_objects(take, bop, i, frame, sensor[i], params)))
             tar.add(f"{key}.info.json", _js({"device": "Aria", "image_timestamps_ns": {STREAM: stamps[i]},
                                              "participant_id": seq[:5], "ref_timestamp_ns": stamps[i],
                                              "sequence_id": seq}))
@@ -127,8 +135,10 @@ def _write_clip_tar(out, clip_id, take, bop, seq, stamps, progress) -> None:
         tar.close()
 
 
-def _objects(take, bop, i, frame, K) -> dict:
-    T_cw = np.linalg.inv(take.camera[i])
+def _objects(take, bop, i, frame, T_world_sensor, params) -> dict:
+    from egotraj_builders.readers.aria import fisheye624_project
+
+    T_cw = np.linalg.inv(T_world_sensor)
     h, w = frame.instance.shape
     objs: dict[str, list] = {}
     for b in take.bodies:
@@ -139,9 +149,9 @@ def _objects(take, bop, i, frame, K) -> dict:
         inst = {"object_bop_id": bop_id, "object_uid": str(10**12 + 1000 * bop_id + b.instance_id),
                 "object_name": name, "T_world_from_object": _pose_dict(T)}
         mask = frame.instance == b.instance_id
-        pc = (T_cw @ T)[:3, :3] @ b.vertices.T + (T_cw @ T)[:3, 3:4]
-        uv = project(pc.T, K)
-        if mask.any() and np.isfinite(uv).all():
+        pc = ((T_cw @ T)[:3, :3] @ b.vertices.T + (T_cw @ T)[:3, 3:4]).T
+        if mask.any() and np.all(pc[:, 2] > 0):
+            uv = fisheye624_project(pc, params)
             inst["boxes_amodal"] = {STREAM: [float(uv[:, 0].min()), float(uv[:, 1].min()),
                                              float(uv[:, 0].max()), float(uv[:, 1].max())]}
             inst["masks_modal"] = {STREAM: {"height": h, "width": w, "rle": rle_encode(mask)}}

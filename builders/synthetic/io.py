@@ -1,4 +1,6 @@
-"""Deterministic file writers shared by the synthetic layouts: JSON, MP4, tar members, RLE masks
+"""Deterministic file writers shared by the synthetic layouts.
+
+Deterministic file writers shared by the synthetic layouts: JSON, MP4, tar members, RLE masks
 (images are encoded by :mod:`egotraj_builders.images`).
 """
 
@@ -24,6 +26,7 @@ def write_json(path: Path, obj) -> None:
 
 
 def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path``, creating its folder."""
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(data)
 
@@ -44,9 +47,11 @@ class Mp4Writer:
             raise RuntimeError(f"{path}: OpenCV cannot open an MPEG-4 writer")
 
     def write(self, rgb: np.ndarray) -> None:
+        """Append one (H, W, 3) uint8 RGB frame."""
         self._w.write(np.ascontiguousarray(rgb[..., ::-1]))
 
     def close(self) -> None:
+        """Finish the file."""
         self._w.release()
 
 
@@ -60,6 +65,7 @@ class TarWriter:
         self._tar = tarfile.open(self._tmp, "w", format=tarfile.USTAR_FORMAT)
 
     def add(self, name: str, data: bytes) -> None:
+        """Add a member ``name`` holding ``data``."""
         info = tarfile.TarInfo(name)
         info.size, info.mtime, info.mode = len(data), 0, 0o644
         info.uid = info.gid = 0
@@ -67,6 +73,7 @@ class TarWriter:
         self._tar.addfile(info, io.BytesIO(data))
 
     def close(self) -> None:
+        """Finish the tar and move it into place."""
         self._tar.close()
         os.replace(self._tmp, self.path)
 

@@ -37,26 +37,44 @@ def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
     return se3(np.stack([r, d, f], axis=1), np.asarray(eye, float))
 
 
+@dataclass(frozen=True)
+class HeadMotion:
+    """A seated/standing wearer's head: slow sinusoids (0.1-0.6 Hz, sway and glances) around ``base``.
+
+    A continuous function of time, so the synthetic world can write camera poses at the video's frame times
+    and a 1 kHz device trajectory (Aria MPS) of the same motion.
+    """
+
+    base: np.ndarray  # (4, 4) T_world_camera at rest
+    rot: tuple[np.ndarray, np.ndarray, np.ndarray, float]  # frequencies, phases, weights (3, 3), amplitude (deg)
+    trans: tuple[np.ndarray, np.ndarray, np.ndarray, float]  # the same for translation (m)
+
+    @classmethod
+    def sample(cls, base: np.ndarray, rng: np.random.Generator, *, rot_deg: float = 3.0,
+               trans_cm: float = 2.0) -> HeadMotion:
+        """Random motion whose rotation and translation have typical amplitudes ``rot_deg`` and ``trans_cm``."""
+
+        def wave(amp: float):
+            return rng.uniform(0.1, 0.6, (3, 3)), rng.uniform(0, 2 * np.pi, (3, 3)), rng.normal(0, 1, (3, 3)), amp
+
+        return cls(np.asarray(base, float), wave(rot_deg), wave(trans_cm / 100.0))
+
+    def poses(self, times: np.ndarray) -> np.ndarray:
+        """(F, 4, 4) ``T_world_camera`` (OpenCV axes) at ``times`` (seconds)."""
+        t = np.asarray(times, float)[:, None]
+
+        def value(freqs, phase, w, amp) -> np.ndarray:
+            sig = sum(w[k] * np.sin(2 * np.pi * freqs[k] * t + phase[k]) for k in range(3))
+            return amp * sig / np.sqrt((w**2).sum(0) / 2 + 1e-9)
+
+        delta = se3(Rotation.from_rotvec(np.radians(value(*self.rot))).as_matrix(), value(*self.trans))
+        return self.base @ delta
+
+
 def head_motion(times: np.ndarray, base: np.ndarray, rng: np.random.Generator, *,
                 rot_deg: float = 3.0, trans_cm: float = 2.0) -> np.ndarray:
-    """Camera poses (F, 4, 4) of a seated/standing wearer: a sum of slow sinusoids around ``base``.
-
-    ``rot_deg`` and ``trans_cm`` are the typical amplitudes (standard deviation over a clip) of the
-    head's rotation and translation; frequencies are 0.1-0.6 Hz, as head sway and glances.
-    """
-    t = np.asarray(times, float)[:, None]
-
-    def wave(amp: float) -> np.ndarray:
-        freqs = rng.uniform(0.1, 0.6, (3, 3))
-        phase = rng.uniform(0, 2 * np.pi, (3, 3))
-        w = rng.normal(0, 1, (3, 3))
-        sig = sum(w[k] * np.sin(2 * np.pi * freqs[k] * t + phase[k]) for k in range(3))
-        return amp * sig / np.sqrt((w**2).sum(0) / 2 + 1e-9)
-
-    rot = Rotation.from_rotvec(np.radians(wave(rot_deg)))
-    trans = wave(trans_cm / 100.0)
-    delta = se3(rot.as_matrix(), trans)
-    return base @ delta
+    """Camera poses (F, 4, 4) of a :class:`HeadMotion` sampled from ``rng``, at ``times``."""
+    return HeadMotion.sample(base, rng, rot_deg=rot_deg, trans_cm=trans_cm).poses(times)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ class MonocularDepthNoise:
         return self._keys[k]
 
     def scale_field(self, frame: int) -> np.ndarray:
+        """The multiplicative depth-scale field (H, W) of video frame ``frame``."""
         k, r = divmod(frame, self.drift)
         a = r / self.drift
         drift = (1 - a) * self._key(k) + a * self._key(k + 1)

@@ -28,6 +28,7 @@ class Texture:
 
     @classmethod
     def random(cls, rng: np.random.Generator, freq: tuple[float, float]) -> Texture:
+        """A random two-colour procedural texture with spatial frequencies in ``freq`` (cycles/metre)."""
         dirs = rng.normal(size=(4, 3))
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         k = 2 * np.pi * rng.uniform(*freq, size=(4, 1)) * dirs
@@ -65,13 +66,16 @@ class Body:
 
     @classmethod
     def from_mesh(cls, name: str, instance_id: int, mesh, texture: Texture, **kw) -> Body:
+        """A body from an Open3D triangle mesh (vertices in metres, body frame)."""
         return cls(name, instance_id, np.asarray(mesh.vertices, dtype=np.float64),
                    np.asarray(mesh.triangles, dtype=np.int32), texture, **kw)
 
 
 @dataclass
 class Frame:
-    """One rendered frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres (0 = nothing hit),
+    """One rendered frame.
+
+    One rendered frame: ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) float32 metres (0 = nothing hit),
     ``instance`` (H, W) uint8 instance ids (0 = background).
     """
 
@@ -109,23 +113,57 @@ def _camera_dirs(K: np.ndarray, width: int, height: int, samples: int) -> np.nda
     return d.reshape(-1, 3)
 
 
+def _fisheye_dirs(params, width: int, height: int, samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ray directions of a FISHEYE624 image.
+
+    Ray directions (z = 1) through every sub-sample of a FISHEYE624 image, and per pixel whether its
+    centre lies inside the model's domain (the rest is rendered black, as an Aria image's unlit corners).
+    """
+    from egotraj_builders.readers.aria import fisheye624_unproject
+
+    off = sample_offsets(samples)
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    uv = np.stack([u[..., None] + off[:, 0], v[..., None] + off[:, 1]], -1)
+    rays, ok = fisheye624_unproject(uv, params)
+    rays[~ok] = [0.0, 0.0, 1.0]
+    return rays.reshape(-1, 3).astype(np.float32), ok.all(-1)
+
+
 class Renderer:
-    """Renders a list of (body, pose) pairs from a pinhole camera.
+    """Renders a list of (body, pose) pairs from a pinhole camera, or an Aria fisheye (FISHEYE624) one.
 
     Args:
-        K: (3, 3) pinhole intrinsics of the output image (pixels).
+        K: (3, 3) pinhole intrinsics of the output image (pixels); ignored with ``fisheye``.
         width, height: output size in pixels.
         ss: colour samples per pixel (1 = none, 2 = two diagonal samples, 4 = a 2 x 2 grid, ...).
         threads: ray-casting threads (0 = Open3D's default, all cores).
+        fisheye: FISHEYE624 parameters for this image size: rays come from that model (pixels outside
+            ``valid_radius`` of the principal point, or outside the model's domain, are black and empty).
+        valid_radius: the fisheye image circle's radius in pixels (Aria RGB: 707.5 at 1408).
     """
 
-    def __init__(self, K: np.ndarray, width: int, height: int, *, ss: int = 2, threads: int = 1):
+    def __init__(self, K: np.ndarray, width: int, height: int, *, ss: int = 2, threads: int = 1,
+                 fisheye=None, valid_radius: float | None = None):
         self.K = np.asarray(K, dtype=np.float64)
         self.width, self.height, self.ss, self.threads = int(width), int(height), int(ss), int(threads)
-        self._dirs = {s: _camera_dirs(self.K, self.width, self.height, s) for s in {1, self.ss}}
+        self.valid = None
+        if fisheye is None:
+            self._dirs = {s: _camera_dirs(self.K, self.width, self.height, s) for s in {1, self.ss}}
+        else:
+            from egotraj_builders.readers.aria import split_params
+
+            self._dirs, valid = {}, None
+            for s in sorted({1, self.ss}):
+                self._dirs[s], ok = _fisheye_dirs(fisheye, self.width, self.height, s)
+                valid = ok if valid is None else valid & ok
+            if valid_radius is not None:
+                _, _, cx, cy, *_ = split_params(fisheye)
+                v, u = np.mgrid[0 : self.height, 0 : self.width]
+                valid &= (u - cx) ** 2 + (v - cy) ** 2 <= valid_radius**2
+            self.valid = valid
 
     def _rays(self, T_world_cam: np.ndarray, ss: int) -> np.ndarray:
-        """World-frame rays. (Casting in the camera frame, rays all from the origin, measured 35 % slower.)"""
+        """World-frame rays (casting in the camera frame, rays all from the origin, measured 35 % slower)."""
         d = self._dirs[ss]
         rays = np.empty((len(d), 6), dtype=np.float32)
         rays[:, :3] = T_world_cam[:3, 3]
@@ -134,7 +172,9 @@ class Renderer:
 
     def render(self, items: list[tuple[Body, np.ndarray]], T_world_cam: np.ndarray,
                vertices: dict[str, np.ndarray] | None = None) -> Frame:
-        """Render bodies at world poses (4x4 ``T_world_from_body``); ``vertices`` overrides the rest
+        """Render bodies at world poses.
+
+        Render bodies at world poses (4x4 ``T_world_from_body``); ``vertices`` overrides the rest
         vertices of non-rigid bodies (their current shape, in the body frame).
         """
         import open3d as o3d
@@ -156,6 +196,10 @@ class Renderer:
             rgb = sub["rgb"].reshape(h * w, ss, 3).mean(axis=1)
             depth, gid = self._centre_depth(scene, sub, T_world_cam)
         depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32).reshape(h, w)
+        if self.valid is not None:  # outside the fisheye's image circle: nothing seen
+            rgb = np.where(self.valid.reshape(-1, 1), rgb.reshape(h * w, 3), 0.0)
+            depth[~self.valid] = 0.0
+            gid = np.where(self.valid.ravel(), gid.ravel(), -1)
         inst = np.zeros(h * w, np.uint8)
         for g, (body, _) in gid_to_item.items():
             inst[gid.ravel() == g] = body.instance_id

@@ -72,6 +72,31 @@ def _cyl(r, h, z0=0.0, res=32):
     return m
 
 
+def _utensil(category: str, s: float):
+    """A mug, knife or spoon scaled by ``s``: ``(mesh, (w, d, h))``, metres."""
+    if category == "mug":
+        r, h = s * 0.04, s * 0.095
+        body = _lathe(np.array([[0.0, 0.0], [r, 0.0], [r, h], [r * 0.9, h], [r * 0.9, 0.01], [0.0, 0.01]]))
+        handle = _o3d().geometry.TriangleMesh.create_torus(h * 0.3, 0.008 * s, 24, 10)
+        handle.rotate(handle.get_rotation_matrix_from_xyz((np.pi / 2, 0, 0)), center=(0, 0, 0))
+        handle.translate([r + h * 0.18, 0, h * 0.5])
+        return body + handle, (2 * r + h * 0.5, 2 * r, h)
+    if category == "knife":
+        L = s * 0.2
+        blade = _box(0.62 * L, 0.022, 0.004, centre=(0.19 * L, 0, 0.004))
+        handle = _box(0.38 * L, 0.025, 0.018, centre=(-0.31 * L, 0, 0.0))
+        return blade + handle, (L, 0.025, 0.018)
+    if category == "spoon":
+        L = s * 0.18
+        bowl = _o3d().geometry.TriangleMesh.create_sphere(0.02, resolution=14)
+        bowl.scale(1.0, center=(0, 0, 0))
+        verts = np.asarray(bowl.vertices) * [1.6, 1.0, 0.35]
+        bowl.vertices = _o3d().utility.Vector3dVector(verts + [0.35 * L, 0, 0.008])
+        handle = _box(0.7 * L, 0.012, 0.005, centre=(-0.12 * L, 0, 0.004))
+        return bowl + handle, (L, 0.04, 0.015)
+    raise KeyError(category)
+
+
 def build_mesh(category: str, rng: np.random.Generator):
     """Return ``(mesh, size)`` for a category with randomised dimensions; ``size`` = (w, d, h) in metres."""
     s = rng.uniform(0.85, 1.15)
@@ -86,30 +111,12 @@ def build_mesh(category: str, rng: np.random.Generator):
         m = _o3d().geometry.TriangleMesh.create_sphere(r, resolution=20)
         m.translate([0, 0, r])
         return m, (2 * r, 2 * r, 2 * r)
-    if category == "mug":
-        r, h = s * 0.04, s * 0.095
-        body = _lathe(np.array([[0.0, 0.0], [r, 0.0], [r, h], [r * 0.9, h], [r * 0.9, 0.01], [0.0, 0.01]]))
-        handle = _o3d().geometry.TriangleMesh.create_torus(h * 0.3, 0.008 * s, 24, 10)
-        handle.rotate(handle.get_rotation_matrix_from_xyz((np.pi / 2, 0, 0)), center=(0, 0, 0))
-        handle.translate([r + h * 0.18, 0, h * 0.5])
-        return body + handle, (2 * r + h * 0.5, 2 * r, h)
+    if category in ("mug", "knife", "spoon"):
+        return _utensil(category, s)
     if category == "bottle":
         r, h = s * 0.035, s * 0.22
         prof = np.array([[0.0, 0.0], [r, 0.0], [r, 0.6 * h], [0.4 * r, 0.8 * h], [0.4 * r, h], [0.0, h]])
         return _lathe(prof), (2 * r, 2 * r, h)
-    if category == "knife":
-        L = s * 0.2
-        blade = _box(0.62 * L, 0.022, 0.004, centre=(0.19 * L, 0, 0.004))
-        handle = _box(0.38 * L, 0.025, 0.018, centre=(-0.31 * L, 0, 0.0))
-        return blade + handle, (L, 0.025, 0.018)
-    if category == "spoon":
-        L = s * 0.18
-        bowl = _o3d().geometry.TriangleMesh.create_sphere(0.02, resolution=14)
-        bowl.scale(1.0, center=(0, 0, 0))
-        verts = np.asarray(bowl.vertices) * [1.6, 1.0, 0.35]
-        bowl.vertices = _o3d().utility.Vector3dVector(verts + [0.35 * L, 0, 0.008])
-        handle = _box(0.7 * L, 0.012, 0.005, centre=(-0.12 * L, 0, 0.004))
-        return bowl + handle, (L, 0.04, 0.015)
     if category == "bowl":
         r, h = s * 0.07, s * 0.06
         prof = np.array([[0.0, 0.0], [0.6 * r, 0.0], [0.9 * r, 0.4 * h], [r, h], [0.92 * r, h],

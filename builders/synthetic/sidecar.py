@@ -1,10 +1,12 @@
 """The ``ground_truth/`` sidecar that the real datasets do not have: per-frame poses, depth and instances.
 
-Only the oracle backends (depth, segmentation) and the accuracy benchmarks read it. Layout, per take
-or clip ``ground_truth/<name>/``: ``gt.json`` (instances, actions, intrinsics, frame count),
-``poses.npz`` (``camera`` (F, 4, 4) T_world_camera, ``objects`` (F, B, 4, 4) T_world_body in the
-order of ``gt.json['instances']``, ``towel_fold`` (F,)), ``depth/%06d.png`` (uint16 mm, sensor
-orientation) and ``instances/%06d.png`` (uint8 instance ids).
+Only the oracle backends (depth, segmentation, localisation, description) and the accuracy benchmarks read
+it, never the readers. Layout, per take or clip ``ground_truth/<name>/``: ``gt.json`` (instances, actions,
+frame count, ``raw_camera``: the model of the raw images), ``poses.npz`` (``camera`` (F, 4, 4) the upright
+camera ``T_world_camera`` the readers' frames are seen from, ``sensor`` (F, 4, 4) the raw images' camera,
+``objects`` (F, B, 4, 4) ``T_world_body`` in the order of ``gt.json['instances']``, ``towel_fold`` (F,)),
+``depth/%06d.png`` (uint16 mm) and ``instances/%06d.png`` (uint8 ids), both in the raw images' pixels. Truth
+for a clip is mapped into its frames with the reader's own rectifier (:meth:`Sidecar.truth`).
 """
 
 from __future__ import annotations
@@ -23,22 +25,23 @@ from egotraj_builders.synthetic.world import Take
 SIDECAR_VERSION = 1
 
 
-def write_take_truth(root: Path, take: Take, extra: dict | None = None) -> None:
-    """Write ``gt.json`` and ``poses.npz`` for a take (frames are written by :func:`write_frame_truth`)."""
+def write_take_truth(root: Path, take: Take, extra: dict | None = None, *, sensor: np.ndarray | None = None) -> None:
+    """Write ``gt.json`` and ``poses.npz`` for a take (frames are written by :func:`write_frame_truth`).
+
+    ``sensor``: the raw images' camera poses when they differ from ``take.camera`` (the sideways fisheye).
+    """
     c = take.config
-    K = take.K
     gt = {
         "version": SIDECAR_VERSION, "seed": take.seed, "fps": c.fps, "n_frames": take.n_frames,
-        "width": c.width, "height": c.height, "image_orientation": "sensor",
-        "intrinsics": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]},
-        "instances": take.instance_table(), "actions": [asdict(a) for a in take.actions],
-        "depth_scale_mm": 1000.0, **(extra or {}),
+        "width": c.width, "height": c.height, "instances": take.instance_table(),
+        "actions": [asdict(a) for a in take.actions], "depth_scale_mm": 1000.0, **(extra or {}),
     }
     write_json(root / "gt.json", gt)
     buf = io.BytesIO()
     objects = np.stack([take.poses[b.name] for b in take.bodies], axis=1)
     fold = take.towel_fold if take.towel_fold is not None else np.zeros(take.n_frames)
-    np.savez_compressed(buf, camera=take.camera, objects=objects, towel_fold=fold)
+    np.savez_compressed(buf, camera=take.camera, sensor=take.camera if sensor is None else sensor, objects=objects,
+                        towel_fold=fold)
     write_bytes(root / "poses.npz", buf.getvalue())
 
 
@@ -61,26 +64,35 @@ class Sidecar:
             self.camera, self.objects = z["camera"], z["objects"]
         self.instances = {r["name"]: r for r in self.gt["instances"]}
 
-    def depth(self, frames) -> np.ndarray:
-        """(T, H, W) float32 metres of video frames ``frames``, NaN where nothing was hit."""
+    def depth(self, frames, rectify=None) -> np.ndarray:
+        """Ground-truth depth of video frames.
+
+        (T, H, W) float32 metres of video frames ``frames``, NaN where nothing was hit, in the raw images'
+        pixels or, with ``rectify`` (a map of raw images to a clip's, nearest neighbour), in the clip's.
+        """
         from egotraj_builders.clip_dir import read_depth_file
 
-        return np.stack([read_depth_file(self.root / "depth" / f"{i:06d}.png") for i in frames])
+        maps = [read_depth_file(self.root / "depth" / f"{i:06d}.png") for i in frames]
+        return np.stack([rectify(m) if rectify else m for m in maps])
 
-    def instance_maps(self, frames) -> np.ndarray:
-        """(T, H, W) uint8 instance ids of video frames ``frames``."""
+    def instance_maps(self, frames, rectify=None) -> np.ndarray:
+        """(T, H, W) uint8 instance ids of video frames ``frames`` (raw pixels, or the clip's with ``rectify``)."""
         import cv2
 
-        return np.stack([cv2.imread(str(self.root / "instances" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED)
-                         for i in frames])
+        maps = [cv2.imread(str(self.root / "instances" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED) for i in frames]
+        return np.stack([rectify(m) if rectify else m for m in maps])
 
     def action_near(self, timestamp: float) -> dict:
         """The generated action whose timestamp is closest to ``timestamp`` (seconds)."""
         return min(self.gt["actions"], key=lambda a: abs(a["timestamp"] - timestamp))
 
-    def truth(self, frames, action: dict) -> Truth:
-        """The :class:`~egotraj_builders.clip.Truth` of video frames ``frames`` for ``action``."""
+    def truth(self, frames, action: dict, rectify=None) -> Truth:
+        """The :class:`~egotraj_builders.clip.Truth` of video frames ``frames`` for ``action``.
+
+        ``rectify``: the reader's nearest-neighbour map from raw images to the clip's (its rectifier), or None
+        when the raw images are the clip's.
+        """
         hand = self.instances.get("hand", {}).get("instance_id")
-        return Truth(depth=self.depth(frames), instances=self.instance_maps(frames),
+        return Truth(depth=self.depth(frames, rectify), instances=self.instance_maps(frames, rectify),
                      object_instance=self.instances[action["body"]]["instance_id"], hand_instance=hand,
                      span=(action["start_s"], action["end_s"]), text=action["text"])

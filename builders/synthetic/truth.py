@@ -29,8 +29,11 @@ def relative_motion(T_world_cam0: np.ndarray, T_world_obj: np.ndarray) -> np.nda
 
 
 def trajectory(T_world_cam: np.ndarray, T_world_obj: np.ndarray, centroid0: np.ndarray) -> dict[str, np.ndarray]:
-    """``positions`` (T,3), ``rotvecs`` (T,3), ``quaternions`` (T,4, xyzw), ``camera_poses`` (T,4,4,
-    T_first_from_t) from world poses of camera and object and the initial centroid (first-camera)."""
+    """Ground-truth trajectory arrays from world poses.
+
+    ``positions`` (T,3), ``rotvecs`` (T,3), ``quaternions`` (T,4, xyzw), ``camera_poses`` (T,4,4,
+    T_first_from_t) from world poses of camera and object and the initial centroid (first-camera).
+    """
     M = relative_motion(T_world_cam[0], T_world_obj)
     R = M[:, :3, :3]
     return {"positions": np.einsum("tij,j->ti", R, centroid0) + M[:, :3, 3], "rotvecs": matrix_to_rotvec(R),

@@ -1,4 +1,6 @@
-"""A synthetic egocentric take: a textured room and table, objects, a hand, head motion, and a
+"""A synthetic egocentric take.
+
+A synthetic egocentric take: a textured room and table, objects, a hand, head motion, and a
 sequence of verb-driven manipulations with Ego-Exo4D-style descriptions. Everything is decided by
 the seed; :meth:`Take.render_frame` renders any video frame on demand.
 
@@ -88,36 +90,46 @@ class Take:
     actions: list[Action]
     towel_fold: np.ndarray | None = None  # (F,) fold fraction of the towel, if any
     duration_s: float = 0.0
+    head: mo.HeadMotion | None = None  # the camera's motion as a function of time (camera = head.poses(times))
     _renderer: Renderer | None = field(default=None, repr=False)
 
     @property
     def n_frames(self) -> int:
+        """Number of video frames."""
         return len(self.camera)
 
     @property
     def K(self) -> np.ndarray:
+        """(3, 3) intrinsics of the take's pinhole camera, pixels."""
         c = self.config
         f = c.focal_ratio * c.width
         return intrinsics_matrix(f, f, (c.width - 1) / 2, (c.height - 1) / 2)
 
     def body(self, name: str) -> Body:
+        """The body named ``name``."""
         return next(b for b in self.bodies if b.name == name)
 
     def instance_table(self) -> list[dict]:
+        """One row per body: instance id, names, category, rigidity and whether it is static."""
         return [{"instance_id": b.instance_id, "name": b.name, "category": b.meta.get("category", b.name),
                  "object_name": b.meta.get("object_name", b.name), "rigid": b.rigid,
                  "static": b.meta.get("static", False)} for b in self.bodies]
 
     def render_frame(self, i: int) -> Frame:
+        """Video frame ``i`` through the take's own pinhole camera (:attr:`K`, ``camera[i]``)."""
         if self._renderer is None:
             c = self.config
             self._renderer = Renderer(self.K, c.width, c.height, ss=c.supersample, threads=c.threads)
+        return self.render(i, self._renderer, self.camera[i])
+
+    def render(self, i: int, renderer: Renderer, T_world_cam: np.ndarray) -> Frame:
+        """The scene at video frame ``i`` seen by ``renderer`` from the camera pose ``T_world_cam``."""
         items = [(b, self.poses[b.name][i]) for b in self.bodies]
         verts = {}
         if self.towel_fold is not None:
             towel = next(b for b in self.bodies if not b.rigid)
             verts[towel.name] = np.asarray(towel_mesh(towel.meta["size"], float(self.towel_fold[i])).vertices)
-        return self._renderer.render(items, self.camera[i], verts)
+        return renderer.render(items, T_world_cam, verts)
 
 
 def _static_bodies(rng: np.random.Generator) -> list[Body]:
@@ -215,7 +227,8 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
     fold = np.zeros(F) if towel is not None else None
     base_cam = mo.look_at(np.array([rng.uniform(-0.05, 0.05), -0.38, 0.42]),
                           np.array([rng.uniform(-0.05, 0.05), 0.1, 0.0]))
-    camera = mo.head_motion(times, base_cam, rng, rot_deg=cfg.head_rot_deg, trans_cm=cfg.head_trans_cm)
+    head = mo.HeadMotion.sample(base_cam, rng, rot_deg=cfg.head_rot_deg, trans_cm=cfg.head_trans_cm)
+    camera = head.poses(times)
     actions: list[Action] = []
     state = {b.name: "table" for b in manip}
     for k in range(max(1, cfg.actions)):
@@ -229,12 +242,15 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
         text = template.format(o=b.meta["object_name"], side=side)
         actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(start + dur),
                               float(ts), text, lemma))
-    return Take(cfg, seed, scene.bodies, poses, camera, actions, fold, duration)
+    return Take(cfg, seed, scene.bodies, poses, camera, actions, fold, duration, head)
 
 
 def _choose_action(rng, k: int, towel, lid, manip: list[Body], state: dict) -> tuple[Body, str]:
-    """Which body the k-th action moves and its verb: the towel or the lid first if there is one, else a
-    manipulable object (the held one more likely), with a verb its category and state allow."""
+    """Pick the body and verb of the k-th action.
+
+    Which body the k-th action moves and its verb: the towel or the lid first if there is one, else a
+    manipulable object (the held one more likely), with a verb its category and state allow.
+    """
     if k == 0 and towel is not None and rng.random() < 0.5:
         return towel, "fold"
     if k == 0 and lid is not None:

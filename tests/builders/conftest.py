@@ -2,11 +2,27 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 
 import pytest
 
-SMALL = dict(width=128, height=128, actions=2, spacing_s=4.5)
+SMALL = dict(width=128, height=128, actions=2, spacing_s=4.5, supersample=1)
+#: the build every test compares against: the synthetic HOT3D clip moves its object less than the paper's 10 cm
+READERS = {"hot3d": {"min_displacement_m": 0.0}, "egoexo4d": {"pinhole_focal": 900.0}}
+
+
+def build_config(**kw):
+    from egotraj_builders.build import BuildConfig
+
+    return BuildConfig(**{"shard_maxcount": 2, "readers": READERS, "plots": False, **kw})
+
+
+def release_copy(raw, layout: str, tmp_path_factory):
+    """A copy of ``raw/<layout>`` as the release has it: without the ground_truth/ sidecar."""
+    root = tmp_path_factory.mktemp("real") / layout
+    shutil.copytree(raw / layout, root, ignore=shutil.ignore_patterns("ground_truth"))
+    return root
 
 
 @pytest.fixture(scope="session")
@@ -25,8 +41,8 @@ def raw(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def dataset(raw, tmp_path_factory):
-    from egotraj_builders.build import BuildConfig, build
+    from egotraj_builders.build import build
 
     out = tmp_path_factory.mktemp("ds") / "egotraj"
-    summary = build(out, egoexo4d=raw / "ee", hot3d=raw / "h", cfg=BuildConfig(shard_maxcount=2))
+    summary = build(out, egoexo4d=raw / "ee", hot3d=raw / "h", cfg=build_config(plots=True))
     return out, summary

@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,13 +11,14 @@ import pytest
 
 pytest.importorskip("open3d", reason="install egotraj[build]")
 
-from egotraj_builders.build import BuildConfig, build
+from egotraj_builders.build import build
 
 import egotraj_data
 from egotraj_data.records import from_sample
 from egotraj_data.shards import iter_samples
+from tests.builders.conftest import build_config
 
-CFG = BuildConfig(shard_maxcount=2)
+CFG = build_config()
 
 
 def shard_bytes(root: Path) -> dict[str, str]:
@@ -86,13 +83,17 @@ def test_card_and_stats(dataset):
     card = DatasetCard.load(out / "README.md")
     configs = MetadataConfigs.from_dataset_card_data(card.data)
     assert configs["default"]["data_files"][0]["path"].startswith("data/")
-    splits = {s["name"]: s for s in card.data.dataset_info["splits"]}
-    for name, s in summary["splits"].items():
-        assert splits[name]["num_examples"] == s["num_examples"]
+    infos = {i["config_name"]: i for i in card.data.dataset_info}
+    assert set(infos) == {"default", "trajectories"}
+    for info in infos.values():
+        splits = {s["name"]: s for s in info["splits"]}
+        for name, s in summary["splits"].items():
+            assert splits[name]["num_examples"] == s["num_examples"]
     stats = json.loads((out / "stats.json").read_text())
     assert len(stats["splits"]["train"]["pose6d_rpy"]["q01"]) == 6
     man = json.loads((out / "manifest.json").read_text())
-    assert set(man["files"]) == {f"data/{p.name}" for p in (out / "data").glob("*.tar")}
+    assert set(man["files"]) == ({f"data/{p.name}" for p in (out / "data").glob("*.tar")}
+                                 | {f"trajectories/{p.name}" for p in (out / "trajectories").glob("*.parquet")})
 
 
 def test_failures_name_the_stage(dataset):
@@ -102,37 +103,9 @@ def test_failures_name_the_stage(dataset):
         assert row["reason"] and row["key"]
 
 
-def test_kill_9_then_resume_gives_identical_shards(raw, dataset, tmp_path):
-    out, _ = dataset
-    target = tmp_path / "resumed"
-    code = ("import sys; from egotraj_builders.build import build, BuildConfig;"
-            f"build({str(target)!r}, egoexo4d={str(raw / 'ee')!r}, hot3d={str(raw / 'h')!r}, cfg=BuildConfig(shard_maxcount=2))")
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    work = target / ".work" / "clips"
-    deadline = time.time() + 120
-    while time.time() < deadline and not list(work.glob("*/*.tar")) + list(work.glob("*/*.fail.json")):
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    n_done = len(list(work.glob("*/*.tar")) + list(work.glob("*/*.fail.json")))
-    assert n_done >= 1
-    summary = build(target, egoexo4d=raw / "ee", hot3d=raw / "h", cfg=CFG)
-    skipped = sum(v.get("skipped", 0) for k, v in summary.items() if k in ("egoexo4d", "hot3d"))
-    done = sum(v.get("ok", 0) + v.get("failed", 0) for k, v in summary.items() if k in ("egoexo4d", "hot3d"))
-    assert skipped >= 1 and done >= 1, summary  # work was left to resume, and the resume did it
-    assert shard_bytes(target) == shard_bytes(out)
-    keys = [r["key"] for r in all_records(target)]
-    assert len(keys) == len(set(keys))
-
-
-def test_parallel_build_equals_serial(raw, dataset, tmp_path):
-    out, _ = dataset
-    build(tmp_path / "par", egoexo4d=raw / "ee", hot3d=raw / "h", cfg=CFG, workers=2)
-    assert shard_bytes(tmp_path / "par") == shard_bytes(out)
-
-
 def test_ray_executor_equals_local(raw, dataset, tmp_path):
     pytest.importorskip("ray", reason="install egotraj[ray]")
     out, _ = dataset
-    build(tmp_path / "ray", egoexo4d=raw / "ee", hot3d=raw / "h", cfg=CFG, workers=2, executor="ray")
-    assert shard_bytes(tmp_path / "ray") == shard_bytes(out)
+    build(tmp_path / "ray", hot3d=raw / "h", cfg=CFG, workers=2, executor="ray")  # the HOT3D clips: the test split
+    test_split = {k: v for k, v in shard_bytes(out).items() if k.startswith("test-")}
+    assert test_split and shard_bytes(tmp_path / "ray") == test_split

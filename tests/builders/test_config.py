@@ -82,7 +82,8 @@ def test_every_registered_backend_resolves_and_its_defaults_type_check():
             for p in inspect.signature(cls.__init__).parameters.values():
                 if p.kind is p.KEYWORD_ONLY:
                     assert p.name in hints, f"{stage}/{name}: parameter {p.name} has no annotation"
-                    assert check_value(p.default, hints[p.name]), f"{stage}/{name}: default of {p.name}"
+                    if p.default is not p.empty:  # a required parameter has no default to check
+                        assert check_value(p.default, hints[p.name]), f"{stage}/{name}: default of {p.name}"
 
 
 @pytest.mark.parametrize("value,tp,ok", [(1, float, True), (True, float, False), (True, int, False),

@@ -110,7 +110,9 @@ def test_features_encode_a_record(record_factory):
 
 def test_table_formats():
     md = schema.table_markdown()
-    assert "| `positions` | `positions.npy` | float32 | (T, 3) | m | first_camera |" in md
+    assert "| `positions` | `positions.npy` | `positions` | float32 | (T, 3) | m | first_camera |" in md
+    assert "| `fx` | `meta.json`[`fx`] | `fx` | float32 |" in md
+    assert "| `image` | `image.jpg` | — | jpeg |" in md
     data = json.loads(schema.table_json())
     assert data["fields"][0]["name"] == "key"
     assert yaml.safe_load(schema.table_yaml())["schema_version"] == schema.SCHEMA_VERSION

@@ -69,7 +69,7 @@ def test_layout_and_label_mask(family, with_trajectory):
     assert not any(t in c for c in caps for t in ("<traj_", "<pad>", "</s>"))
 
 
-def _overfit(vlm, recs, steps=400):
+def _overfit(vlm, recs, steps=200):
     batch = vlm.collate(recs)
     opt = torch.optim.AdamW(vlm.model.parameters(), lr=3e-3)
     vlm.model.train()

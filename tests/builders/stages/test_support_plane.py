@@ -129,7 +129,8 @@ def walk(steps: int, trans: np.ndarray) -> np.ndarray:
 
 
 def test_the_plane_distance_is_measured_from_images_and_metric_poses():
-    from egotraj_builders.stages.support_plane import photometric_plane, support_plane
+    from egotraj_builders.stages.photometric_plane import photometric_plane
+    from egotraj_builders.stages.support_plane import support_plane
 
     poses = walk(9, [0.03, -0.01, 0.01])
     exact, images = textured_table(poses)
@@ -148,7 +149,8 @@ def test_the_plane_distance_is_measured_from_images_and_metric_poses():
 
 
 def test_without_translation_the_plane_distance_is_not_observable():
-    from egotraj_builders.stages.support_plane import photometric_plane, support_plane
+    from egotraj_builders.stages.photometric_plane import photometric_plane
+    from egotraj_builders.stages.support_plane import support_plane
 
     poses = walk(6, [0.0, 0.0, 0.0])  # the head only turns
     exact, images = textured_table(poses)

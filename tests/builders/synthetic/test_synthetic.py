@@ -52,7 +52,22 @@ def test_egoexo4d_layout_has_the_real_keys(egoexo):
         rel = t["frame_aligned_videos"][ego]["rgb"]["relative_path"]
         assert rel == f"frame_aligned_videos/{ego}_214-1.mp4"
         assert (out / t["root_dir"] / rel).is_file()
-        assert (out / t["root_dir"] / "calibration" / f"{ego}_214-1.json").is_file()
+        assert not (out / t["root_dir"] / "calibration").exists()  # the release has no such file
+        traj = out / t["root_dir"] / "trajectory"
+        header = (traj / "closed_loop_trajectory.csv").read_text().splitlines()[0].split(",")
+        assert header[:10] == ["graph_uid", "tracking_timestamp_us", "utc_timestamp_ns", "tx_world_device",
+                               "ty_world_device", "tz_world_device", "qx_world_device", "qy_world_device",
+                               "qz_world_device", "qw_world_device"]
+        cal = json.loads((traj / "online_calibration.jsonl").read_text().splitlines()[0])
+        rgb = next(c for c in cal["CameraCalibrations"] if c["Label"] == "camera-rgb")
+        assert rgb["Projection"]["Name"] == "FisheyeRadTanThinPrism" and len(rgb["Projection"]["Params"]) == 15
+        w, xyz = rgb["T_Device_Camera"]["UnitQuaternion"]
+        assert isinstance(w, float) and len(xyz) == 3  # MPS's nested [w, [x, y, z]]
+        sync = out / t["capture"]["root_dir"] / "timesync.csv"
+        cols = sync.read_text().splitlines()[0].split(",")
+        assert f"{ego}_214-1_capture_timestamp_ns" in cols
+        rows = sync.read_text().splitlines()[1:]
+        assert len(rows) >= t["timesync_end_idx"] + 1 > t["timesync_start_idx"] + 1
     assert takes[2]["frame_aligned_videos"].get("aria02"), "one take must use another ego camera id"
     n_desc = 0
     for split in ("train", "val"):
@@ -83,11 +98,15 @@ def test_mp4_decodes_rotated_with_expected_frames(egoexo):
         frames.append(f)
     assert len(frames) == gt["n_frames"] == round(gt["fps"] * (2.5 + 2.0 + 2.5))
     assert frames[0].shape == (64, 64, 3) and cap.get(cv2.CAP_PROP_FPS) == pytest.approx(30.0)
-    # the MP4 is the sensor image rotated 90 degrees clockwise: undo it and compare with a re-render
-    seed = gt["seed"]
-    tk = sample_take(seed, replace(SMALL))
+    # the MP4 is the fisheye sensor image rotated 90 degrees clockwise: undo it and compare with a re-render
+    from egotraj_builders.synthetic import aria_device as aria
+    from egotraj_builders.synthetic.render import Renderer
+
+    tk = sample_take(gt["seed"], replace(SMALL))
     grey = lambda im: cv2.cvtColor(np.ascontiguousarray(im), cv2.COLOR_RGB2GRAY).astype(int)  # noqa: E731
-    sensor = grey(tk.render_frame(10).rgb)
+    fish = Renderer(np.eye(3), 64, 64, ss=SMALL.supersample, fisheye=aria.rgb_params(64),
+                    valid_radius=aria.RGB_VALID_RADIUS_1408 * 64 / 1408)
+    sensor = grey(tk.render(10, fish, aria.sensor_poses(tk.camera[10])).rgb)
     undone = grey(np.rot90(frames[10][..., ::-1], k=1))
     assert np.abs(undone - sensor).mean() < 5  # lossy 4:2:0 video, same picture
     assert np.abs(grey(frames[10][..., ::-1]) - sensor).mean() > 2 * np.abs(undone - sensor).mean()
@@ -120,6 +139,7 @@ def test_hot3d_clip_layout(tmp_path):
     assert n_frames == 5 * 30
     calib = cams["214-1"]["calibration"]
     assert {"image_width", "image_height", "projection_params", "projection_model_type"} <= set(calib)
+    assert calib["projection_model_type"] == "CameraModelType.FISHEYE624" and len(calib["projection_params"]) == 15
     q = cams["214-1"]["T_world_from_camera"]["quaternion_wxyz"]
     assert len(q) == 4 and abs(np.linalg.norm(q) - 1) < 1e-9
     for bop_id, instances in objs.items():
@@ -127,7 +147,12 @@ def test_hot3d_clip_layout(tmp_path):
         assert "T_world_from_object" in instances[0]
     assert {"device", "image_timestamps_ns", "sequence_id"} <= set(info)
     splits = json.loads((tmp_path / "clip_splits.json").read_text())
-    assert splits["train"]["Aria"] == [1]
+    assert splits["train"]["Aria"] == [1] and splits["train"]["Quest3"]  # a Quest 3 clip for readers to skip
+    obj = next(v[0] for v in objs.values() if "masks_modal" in v[0])
+    m = rle_decode(obj["masks_modal"]["214-1"]["rle"], 64, 64)
+    x1, y1, x2, y2 = obj["boxes_amodal"]["214-1"]  # both in the fisheye image: the box covers the mask
+    v, u = np.nonzero(m)
+    assert x1 <= u.min() + 1 and y1 <= v.min() + 1 and x2 >= u.max() - 1 and y2 >= v.max() - 1
     assert any((tmp_path / "object_models").glob("obj_*.glb"))
 
 
