@@ -12,8 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from egotraj_data.arrow_rows import arrow_rows, large_columns, plain
 from egotraj_data.layout import DATA_DIR, PARQUET_DIR, load_dataset_kwargs
 from egotraj_data.records import from_row, from_sample
 from egotraj_data.schema import FIELDS, FIELDS_BY_NAME, TRAJECTORY_CONFIG, member_name, trajectory_fields
@@ -118,91 +117,6 @@ def _unverified(root: Path) -> None:
                   stacklevel=3)
 
 
-def _is_list(t) -> bool:
-    import pyarrow as pa
-
-    return pa.types.is_list(t) or pa.types.is_large_list(t) or pa.types.is_fixed_size_list(t)
-
-
-def _list_column(c) -> list[Any]:
-    """An Arrow list column (no nulls) -> one ndarray per row, nested fixed sizes as trailing dimensions."""
-    import pyarrow as pa
-
-    if pa.types.is_fixed_size_list(c.type):
-        offsets = np.arange(len(c) + 1) * c.type.list_size
-    else:
-        offsets = c.offsets.to_numpy()
-        offsets = offsets - offsets[0]  # a slice's offsets start where the slice does
-    flat, dims = c.flatten(), []
-    while _is_list(flat.type):
-        if pa.types.is_fixed_size_list(flat.type):
-            dims.append(flat.type.list_size)
-        else:  # a variable-size inner list: one size for every row, or no common shape
-            sizes = np.diff(flat.offsets.to_numpy())
-            if not len(sizes) or (sizes != sizes[0]).any():
-                return [np.asarray(v) for v in c.to_pylist()]
-            dims.append(int(sizes[0]))
-        flat = flat.flatten()
-    values, inner = flat.to_numpy(zero_copy_only=False), int(np.prod(dims, dtype=int))
-    return [values[offsets[j] * inner:offsets[j + 1] * inner].reshape(-1, *dims) for j in range(len(c))]
-
-
-def _plain(table):
-    """The table with ``datasets``' Array2D / Array3D extension columns as their storage (nested lists).
-
-    Zero-copy; the extension arrays' own conversions cost ~0.7 ms a row.
-    """
-    import pyarrow as pa
-
-    if not any(isinstance(t, pa.ExtensionType) for t in table.schema.types):
-        return table
-    cols = [pa.chunked_array([ch.storage for ch in c.chunks], type=c.type.storage_type)
-            if isinstance(c.type, pa.ExtensionType) else c for c in table.columns]
-    return pa.table(cols, names=table.column_names)
-
-
-def _arrow_rows(table, large: frozenset[str] = frozenset()) -> list[dict[str, Any]]:
-    """An Arrow table -> one ``{column: value}`` per row.
-
-    One row: Python values (nested lists for small arrays, which the record converters make arrays of
-    the schema's dtype), ndarrays for the ``large`` columns. More rows: converted a column at a time,
-    arrays as ndarrays in the stored dtype (``datasets``' numpy formatter would cast float64 to float32).
-    Nulls are ``None``.
-    """
-    table = _plain(table)
-    n, columns = table.num_rows, {}
-    if n == 1:  # one to_pylist of the small columns costs less than converting column by column
-        small = [c for c in table.column_names if c not in large]
-        columns = {k: [v] for k, v in table.select(small).to_pylist()[0].items()}
-    for name in table.column_names:
-        if name in columns:
-            continue
-        c = table.column(name)
-        c = c.chunk(0) if c.num_chunks == 1 else c.combine_chunks()
-        if _is_list(c.type) and not c.null_count:
-            columns[name] = _list_column(c)
-        elif _is_list(c.type):
-            columns[name] = [None if v is None else np.asarray(v) for v in c.to_pylist()]
-        else:
-            columns[name] = c.to_pylist()
-    return [{name: values[j] for name, values in columns.items()} for j in range(n)]
-
-
-def _large_columns(table, limit: int = 1024) -> frozenset[str]:
-    """List columns whose first row holds more than ``limit`` values (cheaper as ndarrays than as lists)."""
-    out = set()
-    for name in table.column_names:
-        c = table.column(name).slice(0, 1)
-        if not _is_list(c.type):
-            continue
-        c = c.combine_chunks()
-        while _is_list(c.type):
-            c = c.flatten()
-        if len(c) > limit:
-            out.add(name)
-    return frozenset(out)
-
-
 class EgoTrajDataset:
     """Map-style view over a ``datasets`` split that returns schema records (numpy arrays, decoded images).
 
@@ -239,9 +153,9 @@ class EgoTrajDataset:
         if not -len(self) <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} rows")
         if self._table is None:
-            self._table = _plain(table)
-            self._large = _large_columns(self._table)
-        return _arrow_rows(self._table.slice(i % len(self), 1), self._large)[0]
+            self._table = plain(table)
+            self._large = large_columns(self._table)
+        return arrow_rows(self._table.slice(i % len(self), 1), self._large)[0]
 
     def __iter__(self):
         for i in range(len(self)):
@@ -250,7 +164,7 @@ class EgoTrajDataset:
     def batch(self, start: int, stop: int) -> list[dict[str, Any]]:
         """Records ``start:stop`` decoded, read as one Arrow slice (no per-row formatting, dtypes kept)."""
         table = self.hf.with_format("arrow")[start:stop]
-        return [self._record(row) for row in _arrow_rows(table)]
+        return [self._record(row) for row in arrow_rows(table)]
 
     def select_columns(self, fields: list[str]) -> EgoTrajDataset:
         """The dataset with only these schema fields (and the key)."""

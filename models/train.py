@@ -37,6 +37,7 @@ class Recipe:
     rotation: str = "rpy"
     initial_pose: bool = False
     freeze_vision: bool = True
+    depth: bool = False  # the paper's depth extension: the depth map through a copy of the image encoder
     lora: dict | None = None  # e.g. {"r": 16, "lora_alpha": 32, "target_modules": ["q_proj", "v_proj"]}
     train_fraction: float = 1.0
     eval_samples: int = 64

@@ -41,9 +41,12 @@ def save_vlm(vlm, out: Path) -> None:
 
 
 def make_adapter(model, tok, improc, traj, *, task: str = "trajectory", max_steps: int = 20,
-                 initial_pose: bool = False, with_trajectory: bool = True, max_new_tokens: int = 32):
+                 initial_pose: bool = False, with_trajectory: bool = True, max_new_tokens: int = 32,
+                 depth: bool = False):
     """The adapter for ``task``: :class:`TrajectoryVLM` (generate trajectories) or :class:`CaptionVLM`."""
     if task == "caption":
+        if depth:
+            raise ValueError("the depth extension is for the trajectory task")
         from egotraj_models.caption import CaptionVLM
 
         return CaptionVLM(model, tok, improc, traj, max_steps=max_steps, with_trajectory=with_trajectory,
@@ -52,7 +55,53 @@ def make_adapter(model, tok, improc, traj, *, task: str = "trajectory", max_step
         raise ValueError(f"task must be 'trajectory' or 'caption', got {task!r}")
     from egotraj_models.adapter import TrajectoryVLM
 
-    return TrajectoryVLM(model, tok, improc, traj, max_steps=max_steps, initial_pose=initial_pose)
+    return TrajectoryVLM(model, tok, improc, traj, max_steps=max_steps, initial_pose=initial_pose, depth=depth)
+
+
+def _saved_tensors(path: Path, prefix: str) -> dict:
+    """The tensors under ``prefix`` in a ``save_pretrained`` directory (one or sharded safetensors files)."""
+    from safetensors.torch import load_file
+
+    index = path / "model.safetensors.index.json"
+    files = sorted(set(json.loads(index.read_text())["weight_map"].values())) if index.exists() else [
+        "model.safetensors"]
+    out = {}
+    for f in files:
+        out.update({k: v for k, v in load_file(path / f).items() if k.startswith(prefix)})
+    return out
+
+
+def _restore_depth_encoder(model, path: Path) -> None:
+    """Load the trained depth copy into the one the adapter rebuilt (``from_pretrained`` skips its weights)."""
+    saved = _saved_tensors(path, "depth_encoder.")
+    want = {k for k in model.state_dict() if k.startswith("depth_encoder.")}
+    if not saved or set(saved) != want:
+        raise ValueError(f"{path}: the checkpoint's depth_encoder weights ({len(saved)}) are not the model's "
+                         f"({len(want)}); was it trained with depth: true?")
+    model.load_state_dict(saved, strict=False)
+
+
+def _with_lora(model, lora: dict):
+    """``model`` wrapped for LoRA (peft), ``lora`` being the ``LoraConfig`` keywords.
+
+    The embeddings and output layer train in full (they hold the new trajectory tokens, whose rows would
+    otherwise keep their initial values) unless ``lora`` sets ``modules_to_save``.
+    """
+    from peft import LoraConfig, get_peft_model
+
+    cfg = {"modules_to_save": ["embed_tokens", "lm_head"], **lora}
+    return get_peft_model(model, LoraConfig(**cfg))
+
+
+def _merged(vlm):
+    """The adapter with its LoRA weights merged into a copy of the model (saved as a plain checkpoint)."""
+    import copy
+
+    if not hasattr(vlm.model, "merge_and_unload"):
+        return vlm
+    plain = copy.copy(vlm)
+    plain.model = copy.deepcopy(vlm.model).merge_and_unload()
+    return plain
 
 
 def load_trained(path: str | Path, **overrides):
@@ -68,8 +117,11 @@ def load_trained(path: str | Path, **overrides):
         raise FileNotFoundError(f"{meta_file}: not a model directory written by egotraj train")
     model, tok, improc = load_vlm(str(path))
     meta = {"task": "trajectory", **json.loads(meta_file.read_text()), **overrides}
-    return make_adapter(model, tok, improc, TrajectoryTokenizer.load(Path(path) / "trajectory_tokenizer.json"),
-                        **meta)
+    vlm = make_adapter(model, tok, improc, TrajectoryTokenizer.load(Path(path) / "trajectory_tokenizer.json"),
+                       **meta)
+    if meta.get("depth"):
+        _restore_depth_encoder(model, Path(path))
+    return vlm
 
 
 def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
@@ -81,7 +133,8 @@ def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
     traj = TrajectoryTokenizer(recipe.n_bins, rotation=recipe.rotation)
     traj.fit([traj.to_6d(r["positions"][: recipe.max_steps_traj], r["rotvecs"][: recipe.max_steps_traj])
               for r in train_records])
-    meta = {"task": recipe.task, "max_steps": recipe.max_steps_traj, "initial_pose": recipe.initial_pose}
+    meta = {"task": recipe.task, "max_steps": recipe.max_steps_traj, "initial_pose": recipe.initial_pose,
+            "depth": recipe.depth}
     if recipe.task == "caption":
         meta.update(with_trajectory=recipe.with_trajectory, max_new_tokens=recipe.max_new_tokens)
     vlm = make_adapter(model, tok, improc, traj, **meta)
@@ -90,14 +143,12 @@ def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
             if any(m in name for m in VISION_MARKERS):
                 p.requires_grad_(False)
     if recipe.lora:
-        from peft import LoraConfig, get_peft_model
-
-        model = vlm.model = get_peft_model(model, LoraConfig(**recipe.lora))
+        model = vlm.model = _with_lora(model, recipe.lora)
     groups = param_groups(model, lambda n: any(m in n for m in LLM_MARKERS) or n.startswith("lm."), recipe.lr_llm,
                           recipe.lr_other, recipe.weight_decay)
     (out / "egotraj_vlm.json").write_text(json.dumps(meta))
     score, name = _validation_score(vlm, recipe, val_records)
-    best = keep_best(score, lambda: save_vlm(vlm, out), out, name, higher_is_better=recipe.task == "caption")
+    best = keep_best(score, lambda: save_vlm(_merged(vlm), out), out, name, higher_is_better=recipe.task == "caption")
     _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [best]).train()
     best.write()
     return out

@@ -12,4 +12,6 @@ n_bins: 256
 rotation: rpy
 max_steps_traj: 20
 freeze_vision: true
+# LoRA: the embeddings and lm_head (which hold the new trajectory tokens) train in full unless modules_to_save
+# says otherwise; the checkpoint is saved with the LoRA weights merged, a plain transformers model.
 # lora: {r: 16, lora_alpha: 32, target_modules: [q_proj, v_proj]}

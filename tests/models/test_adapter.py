@@ -122,27 +122,92 @@ def test_overfits_eight_samples_to_within_one_bin(family, text_tokenizer):
         assert err.max() <= 1
 
 
-def test_vlm_recipe_trains_with_trainer_and_reloads(text_tokenizer, tmp_path):
-    from egotraj_models.cli import model_predictions
-    from egotraj_models.train import Recipe, train
-
+def _tiny_checkpoint(text_tokenizer, tmp_path):
+    """A tiny random LLaVA saved as a checkpoint directory, as a user's model would be."""
     tok = text_tokenizer()
     model, improc = build("llava", tok)
     src = tmp_path / "tiny-llava"
-    model.save_pretrained(src)
-    tok.save_pretrained(src)
-    improc.save_pretrained(src)
-    recs = records(8, T=2)
+    for obj in (model, tok, improc):
+        obj.save_pretrained(src)
+    return src
+
+
+def _train_records(n: int = 8, depth: bool = False):
+    recs = records(n, T=2)
+    rng = np.random.default_rng(3)
     for r in recs:
         r.update(fx=30.0, fy=30.0, cx=20.0, cy=20.0, width=40, height=40)
-    recipe = Recipe(model=str(src), data="unused", output_dir=str(tmp_path / "run"), epochs=2, batch_size=4,
-                    warmup_epochs=1, n_bins=32, lr_llm=1e-3, lr_other=1e-3)
-    out = train(recipe, train_records=recs, val_records=recs[:2])
+        if depth:
+            r["depth"] = (rng.random((40, 40)) * 2000 + 300).astype(np.uint16)
+    return recs
+
+
+def _recipe(src, tmp_path, **kw):
+    from egotraj_models.train import Recipe
+
+    return Recipe(**{"model": str(src), "data": "unused", "output_dir": str(tmp_path / "run"), "epochs": 2,
+                     "batch_size": 4, "warmup_epochs": 1, "n_bins": 32, "lr_llm": 1e-3, "lr_other": 1e-3, **kw})
+
+
+def _tensors(path):
+    from safetensors.torch import load_file
+
+    return load_file(path / "model.safetensors")
+
+
+def test_vlm_recipe_trains_with_trainer_and_reloads(text_tokenizer, tmp_path):
+    from egotraj_models.cli import model_predictions
+    from egotraj_models.train import train
+
+    recs = _train_records()
+    out = train(_recipe(_tiny_checkpoint(text_tokenizer, tmp_path), tmp_path), train_records=recs,
+                val_records=recs[:2])
     for f in ("config.json", "trajectory_tokenizer.json", "best.json", "egotraj_vlm.json", "recipe.json"):
         assert (out / f).exists(), f
     greedy, sampled = model_predictions(out, recs[:2], samples=2, top_p=0.9, max_steps=2)
     assert len(greedy) == 2 and len(sampled[0]) == 2
     assert all(p is not None and p.shape == (2, 6) for p in greedy)  # constrained decoding: every output parses
+
+
+def test_a_depth_checkpoint_reloads_with_its_trained_depth_copy(text_tokenizer, tmp_path):
+    from egotraj_models.train import train
+    from egotraj_models.vlm_train import load_trained
+
+    recs = _train_records(depth=True)
+    out = train(_recipe(_tiny_checkpoint(text_tokenizer, tmp_path), tmp_path, depth=True), train_records=recs,
+                val_records=recs[:2])
+    saved = {k: v for k, v in _tensors(out).items() if k.startswith("depth_encoder.")}
+    assert saved  # the trained depth copy is in the checkpoint
+    vlm = load_trained(out)
+    assert vlm.depth and vlm.collate(recs[:2])["pixel_values"].shape[1] == 6
+    state = vlm.model.state_dict()
+    for k, v in saved.items():
+        torch.testing.assert_close(state[k], v, rtol=0, atol=0, msg=k)
+    # trained apart from the image path: a fresh copy of the image projector would not be these weights
+    proj = [k for k in saved if "multi_modal_projector" in k and k.endswith("weight")]
+    image_proj = {k[len("depth_encoder.multi_modal_projector."):]: v for k, v in state.items()
+                  if "multi_modal_projector" in k and not k.startswith("depth_encoder.")}
+    assert proj and all(not torch.equal(saved[k], next(v for n, v in image_proj.items() if k.endswith(n)))
+                        for k in proj)
+    assert torch.isfinite(vlm.model(**vlm.collate(recs[:2])).loss)
+
+
+def test_lora_trains_saves_a_merged_checkpoint_and_reloads(text_tokenizer, tmp_path):
+    from egotraj_models.cli import model_predictions
+    from egotraj_models.train import train
+
+    src = _tiny_checkpoint(text_tokenizer, tmp_path)
+    recs = _train_records()
+    out = train(_recipe(src, tmp_path, lr_llm=1e-2, lora={"r": 4, "lora_alpha": 8, "target_modules": ["q_proj", "v_proj"]}),
+                train_records=recs, val_records=recs[:2])
+    base, merged = _tensors(src), _tensors(out)
+    assert not any("lora_" in k or "base_layer" in k or "modules_to_save" in k for k in merged)  # a plain checkpoint
+    lm = [k for k in base if "language_model" in k and "layers.0.self_attn" in k and k.endswith("weight")]
+    q, k_proj = (next(k for k in lm if f"{p}.weight" in k) for p in ("q_proj", "k_proj"))
+    assert not torch.equal(merged[q], base[q])  # the LoRA update is merged into the target modules
+    torch.testing.assert_close(merged[k_proj], base[k_proj], rtol=0, atol=0)  # and only into them
+    greedy, _ = model_predictions(out, recs[:2], samples=1, top_p=0.9, max_steps=2)
+    assert all(p is not None and p.shape == (2, 6) for p in greedy)
 
 
 @pytest.mark.parametrize("family", ["blip2", "llava"])

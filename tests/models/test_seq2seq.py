@@ -82,8 +82,10 @@ def test_baselines_and_tables(recs):
 def test_recipes_ship_with_the_package():
     from egotraj_models.cli import resolve_recipe
 
-    for name in ("seq2seq", "blip2-opt-2.7b", "llava-1.5-7b", "qwen2-vl-2b", "caption-blip2", "caption-pointcloud"):
+    for name in ("seq2seq", "blip2-opt-2.7b", "blip2-opt-2.7b-depth", "llava-1.5-7b", "qwen2-vl-2b", "caption-blip2",
+                 "caption-pointcloud"):
         r = Recipe.load(resolve_recipe(f"recipes/{name}.yaml"))
         assert r.epochs == 30 and r.batch_size == 8 and r.warmup_epochs == 4
         if name != "seq2seq":
             assert r.lr_llm == 2e-5 and r.lr_other == 2e-4 and r.freeze_vision
+        assert r.depth is name.endswith("-depth")
