@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import yaml
+from egotraj_builders.work import atomic_write
 
 from egotraj_data import __version__, schema
 from egotraj_data.layout import PLOTS_DIR, card_metadata, example_plot, shard_glob
@@ -69,7 +70,5 @@ def write_card(out: Path, splits: dict[str, dict], trajectories: dict[str, dict]
                               backends=backends, synthetic_note=note,
                               examples=pictures or "(this build was made without pictures: `plots=False`)")
     path = out / "README.md"
-    tmp = path.with_name("README.md.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write(path, text.encode())
     return path

@@ -126,6 +126,7 @@ def gallery_of(dataset: Path, out_dir: Path, per_verb: int = 3) -> Path:
     """``out_dir/gallery_verbs.png``: a few samples of every frequent verb (images decoded for those only)."""
     from collections import Counter
 
+    from egotraj_builders.stats import read_records
     from egotraj_builders.viz import gallery
 
     taken: Counter = Counter()
@@ -134,7 +135,7 @@ def gallery_of(dataset: Path, out_dir: Path, per_verb: int = 3) -> Path:
         taken[meta["verb"]] += 1
         return taken[meta["verb"]] <= per_verb
 
-    return gallery(_records(dataset, want), out_dir / "gallery_verbs.png", per_verb=per_verb)
+    return gallery(read_records(dataset, want=want), out_dir / "gallery_verbs.png", per_verb=per_verb)
 
 
 def args_viz(p: argparse.ArgumentParser) -> None:
@@ -148,26 +149,14 @@ def args_viz(p: argparse.ArgumentParser) -> None:
                         "frames/): the video draws each step over its frame instead of the first")
 
 
-def _records(dataset: Path, want) -> list[dict]:
-    """Decoded records of the shards' samples for which ``want(key, meta)`` is true, in shard order."""
-    from egotraj_data.records import from_sample
-    from egotraj_data.shards import iter_samples
-
-    out = []
-    for shard in sorted((dataset / "data").glob("*.tar")):
-        for s in iter_samples(shard):
-            if want(s["__key__"], json.loads(s["meta.json"])):
-                out.append(from_sample(s))
-    return out
-
-
 def run_viz(args: argparse.Namespace) -> int:
     """Draw one sample's trajectory figure (and video)."""
     import cv2
     from egotraj_builders.clip_dir import read_image
+    from egotraj_builders.stats import read_records
     from egotraj_builders.viz import figure, video
 
-    recs = _records(args.dataset, lambda key, meta: key == args.key)
+    recs = read_records(args.dataset, want=lambda key, meta: key == args.key)
     if not recs:
         raise KeyError(f"{args.dataset}: no sample with key {args.key!r}")
     print(f"wrote {figure(recs[0], args.out or args.dataset / 'plots' / f'viz_{args.key}.png')}")

@@ -8,9 +8,9 @@ arrays are nested lists (``positions`` ``list<fixed_size_list<float, 3>>``), whi
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
+from egotraj_builders.work import replacing
 from tqdm import tqdm
 
 from egotraj_data.layout import PARQUET_DIR, shard_glob
@@ -44,9 +44,8 @@ def write_trajectories(out: Path, splits: dict[str, dict]) -> dict[str, dict]:
             table = to_columns([from_sample({k: v for k, v in s.items() if k in members})
                                 for s in iter_samples(shard)], schema)
             path = folder / f"{shard.stem}.parquet"
-            tmp = path.with_name(path.name + ".tmp")
-            pq.write_table(table, tmp, row_group_size=ROW_GROUP, compression="zstd")
-            os.replace(tmp, path)
+            with replacing(path) as tmp:
+                pq.write_table(table, tmp, row_group_size=ROW_GROUP, compression="zstd")
             written.add(path.name)
             rows += table.num_rows
         sizes[split] = {"num_examples": rows,

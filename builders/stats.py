@@ -7,27 +7,40 @@ Dataset statistics: ``stats.json`` (per-dimension, the tokenizer's bounds come f
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
 from egotraj_data.geometry import pose_6d
+from egotraj_data.layout import DATA_DIR
 from egotraj_data.records import from_sample
+from egotraj_data.schema import META_MEMBER
 from egotraj_data.shards import iter_samples
 
 QUANTILES = (0.01, 0.05, 0.5, 0.95, 0.99)
 TRAJ_DIMS = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
+def read_records(root: Path, *, want=None, members: set[str] | None = None, decode_images: bool = True) -> list[dict]:
+    """Records of every split's shards, in shard order.
+
+    ``want(key, meta)`` (``meta`` the decoded ``meta.json``) picks the samples to decode, ``members`` the
+    shard members to decode (default: all).
+    """
+    out = []
+    for p in sorted(root.glob(f"{DATA_DIR}/*.tar")):
+        for s in iter_samples(p):
+            if want is not None and not want(s["__key__"], json.loads(s[META_MEMBER])):
+                continue
+            if members is not None:
+                s = {k: v for k, v in s.items() if k in members}
+            out.append(from_sample(s, decode_images=decode_images))
+    return out
+
+
 def read_trajectories(root: Path) -> list[dict]:
     """Light records (no image decoding) of every split, from the shards."""
-    out = []
-    for p in sorted((root / "data").glob("*.tar")):
-        for s in iter_samples(p):
-            s = {k: v for k, v in s.items() if k in ("__key__", "meta.json", "positions.npy", "rotvecs.npy")}
-            out.append(from_sample(s, decode_images=False))
-    return out
+    return read_records(root, members={"__key__", META_MEMBER, "positions.npy", "rotvecs.npy"}, decode_images=False)
 
 
 def _dim_stats(a: np.ndarray) -> dict:
@@ -63,9 +76,9 @@ def write_stats(root: Path) -> dict:
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    from egotraj_builders.work import atomic_write
+
+    atomic_write(path, json.dumps(obj, indent=1, sort_keys=True).encode())
 
 
 def table1(records: list[dict]) -> dict:

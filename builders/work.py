@@ -16,6 +16,7 @@ import hashlib
 import json
 import os
 import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 from egotraj_builders.readers.common import ClipTask
@@ -45,11 +46,24 @@ def fingerprint(task: ClipTask, params_hash: str) -> str:
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
 
+@contextmanager
+def replacing(path: Path):
+    """A temporary sibling of ``path`` to write, so that ``path`` is never half-written.
+
+    It is renamed onto ``path`` when the block ends without an error, and removed when the block raises.
+    """
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary sibling and a rename (never half-written)."""
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def write_sample_tar(path: Path, record: dict) -> None:
@@ -57,10 +71,8 @@ def write_sample_tar(path: Path, record: dict) -> None:
     import webdataset as wds
 
     sample = to_sample(record)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with open(tmp, "wb") as f, wds.TarWriter(f, mtime=0, user="", group="", mode=0o644) as w:
+    with replacing(path) as tmp, open(tmp, "wb") as f, wds.TarWriter(f, mtime=0, user="", group="", mode=0o644) as w:
         w.write({k: (v if k == "__key__" else encode_member(k, v)) for k, v in sample.items()})
-    os.replace(tmp, path)
 
 
 class WorkDir:

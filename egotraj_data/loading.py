@@ -15,7 +15,7 @@ from typing import Any
 from egotraj_data.arrow_rows import arrow_rows, large_columns, plain
 from egotraj_data.layout import DATA_DIR, PARQUET_DIR, load_dataset_kwargs
 from egotraj_data.records import from_row, from_sample
-from egotraj_data.schema import FIELDS, FIELDS_BY_NAME, TRAJECTORY_CONFIG, member_name, trajectory_fields
+from egotraj_data.schema import FIELDS, FIELDS_BY_NAME, META_MEMBER, TRAJECTORY_CONFIG, member_name, trajectory_fields
 from egotraj_data.shards import MANIFEST, ShardError, iter_samples, scan_samples, sha256_file
 
 #: the members every sample must have (the schema's required fields)
@@ -117,6 +117,11 @@ def _unverified(root: Path) -> None:
                   stacklevel=3)
 
 
+def _converted(row: dict[str, Any], convert, decode_images: bool) -> dict[str, Any]:
+    """A row as a record: ``convert(row)``, or (``convert=None``, the default config) :func:`from_sample`."""
+    return convert(row) if convert else from_sample(row, decode_images=decode_images)
+
+
 class EgoTrajDataset:
     """Map-style view over a ``datasets`` split that returns schema records (numpy arrays, decoded images).
 
@@ -134,7 +139,7 @@ class EgoTrajDataset:
         self._large: frozenset[str] = frozenset()
 
     def _record(self, row: dict[str, Any]) -> dict[str, Any]:
-        return self.convert(row) if self.convert else from_sample(row, decode_images=self.decode_images)
+        return _converted(row, self.convert, self.decode_images)
 
     def __getstate__(self) -> dict[str, Any]:  # workers rebuild the plain table from the memory-mapped one
         return {**self.__dict__, "_table": None}
@@ -253,7 +258,7 @@ class EgoTrajStream:
 
     def __iter__(self):
         for row in self.hf:
-            yield self.convert(row) if self.convert else from_sample(row, decode_images=self.decode_images)
+            yield _converted(row, self.convert, self.decode_images)
 
     def shuffle(self, seed: int = 0, buffer_size: int = 1000) -> EgoTrajStream:
         """The stream shuffled in a buffer of ``buffer_size`` samples."""
@@ -273,7 +278,7 @@ def _columns_for(fields: list[str], trajectories: bool) -> set[str]:
             raise KeyError(f"field(s) {absent} are not in the '{TRAJECTORY_CONFIG}' config (images and the "
                            "cloud are in the default config)")
         return {"key", *fields}
-    return {"__key__", "meta.json"} | {member_name(FIELDS_BY_NAME[f]) for f in fields}  # scalars are cheap
+    return {"__key__", META_MEMBER} | {member_name(FIELDS_BY_NAME[f]) for f in fields}  # every record needs its meta
 
 
 def webdataset_pipeline(name_or_path: str | os.PathLike, split: str = "train", *, shuffle: int | bool = False,

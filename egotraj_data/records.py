@@ -21,8 +21,8 @@ _NPY_DTYPES = {f.name: np.dtype(f.dtype) for f in _ARRAY_FIELDS}
 
 
 def _py(v: Any) -> Any:
-    """Numpy scalars -> Python scalars for JSON."""
-    return v.item() if isinstance(v, np.generic) else v
+    """Numpy scalars and 0-d arrays (as ``datasets``' numpy formatter gives scalars) -> Python scalars."""
+    return v.item() if isinstance(v, np.generic) or (isinstance(v, np.ndarray) and v.ndim == 0) else v
 
 
 def to_sample(record: dict[str, Any]) -> dict[str, Any]:
@@ -93,8 +93,8 @@ def from_sample(sample: dict[str, Any], *, decode_images: bool = True) -> dict[s
                           where=where)
     if isinstance(meta, (bytes, bytearray)):
         meta = json.loads(meta)
-    for k, v in (meta or {}).items():  # numpy-formatted datasets give 0-d arrays: back to Python scalars
-        rec[k] = v.item() if isinstance(v, (np.ndarray, np.generic)) and np.ndim(v) == 0 else v
+    for k, v in (meta or {}).items():
+        rec[k] = _py(v)
     for f in _ARRAY_FIELDS:
         v = sample.get(member_name(f))
         if v is None:
@@ -174,7 +174,7 @@ def from_row(row: dict[str, Any]) -> dict[str, Any]:
         if v is None:
             continue
         if f.is_scalar:
-            rec[f.name] = v.item() if isinstance(v, (np.ndarray, np.generic)) and np.ndim(v) == 0 else v
+            rec[f.name] = _py(v)
         else:
             a = _as_array(v, _NPY_DTYPES[f.name])
             rec[f.name] = a.reshape(-1, *f.shape[1:]) if a.size == 0 else a
