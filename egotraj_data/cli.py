@@ -48,7 +48,7 @@ COMMANDS: tuple[Command, ...] = (
             extra="build"),
     Command("stats", "print the dataset's Tab. 1 / Tab. 6 statistics and write the plots",
             "egotraj_builders.dataset_cli:run_stats", "egotraj_builders.dataset_cli:args_stats", extra="build"),
-    Command("viz", "draw a sample's trajectory as 3D boxes on its first frame",
+    Command("viz", "draw a sample's motion (path and boxes over the first frame, 3D axes; --video mp4|gif)",
             "egotraj_builders.dataset_cli:run_viz", "egotraj_builders.dataset_cli:args_viz", extra="build"),
     Command("publish", "upload a built dataset to the Hugging Face Hub",
             "egotraj_builders.dataset_cli:run_publish", "egotraj_builders.dataset_cli:args_publish", extra="build"),
