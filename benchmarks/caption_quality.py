@@ -43,8 +43,8 @@ def main() -> None:
     args = ap.parse_args()
 
     t0 = time.perf_counter()
-    train_recs = synthetic_records(args.train, seed=10, size=args.render)
-    test_recs = synthetic_records(args.test, seed=20, split="test", size=args.render)
+    train_recs = synthetic_records(args.train, seed=10, size=args.render, directed=False)  # as recorded
+    test_recs = synthetic_records(args.test, seed=20, split="test", size=args.render, directed=False)
     val_recs = train_recs[-48:]
     print(f"{len(train_recs)} train / {len(test_recs)} test samples in {time.perf_counter() - t0:.0f} s; "
           f"test motions: {dict(collections.Counter(r['motion'] for r in test_recs))}")

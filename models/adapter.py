@@ -23,10 +23,14 @@ PROMPT = "Action description: {text}\nTrajectory:"
 
 
 def detect_family(model) -> str:
-    """The VLM family of a model: ``blip2``, ``llava``, ``qwen2_vl`` or ``point``."""
+    """The VLM family of a model: ``blip2``, ``llava``, ``qwen2_vl``, ``vila`` or ``point``."""
+    from egotraj_models.vila import is_vila
+
     name = type(model).__name__.lower()
     if name == "pointcloudlm":
         return "point"
+    if is_vila(model):
+        return "vila"
     for fam in ("blip2", "llava", "qwen2_vl", "qwen2vl"):
         if fam in name:
             return "qwen2_vl" if fam == "qwen2vl" else fam
@@ -76,10 +80,16 @@ class TrajectoryVLM:
             self.image_token_id = cfg.image_token_id
             self.n_image_tokens = (v.image_size // v.patch_size) ** 2 + (
                 1 if cfg.vision_feature_select_strategy == "full" else 0)
+        elif self.family == "vila":  # no CLS token; VILA's projector merges 2 x 2 patches
+            v = cfg.vision_config
+            self.image_token_id = cfg.image_token_id
+            self.n_image_tokens = model.model.multi_modal_projector.tokens_per_image(v.image_size // v.patch_size)
         else:
             self.image_token_id = cfg.image_token_id
             self.vision_start, self.vision_end = cfg.vision_start_token_id, cfg.vision_end_token_id
-        if depth:  # the paper's extension: depth through a copy of the image encoder, features concatenated
+        if depth and self.family == "vila":  # VILA: the depth map is a second image in the prompt
+            self.depth_marker = tokenizer.encode("\nDepth:", add_special_tokens=False)
+        elif depth:  # the paper's extension: depth through a copy of the image encoder, features concatenated
             from egotraj_models.depth import add_depth_encoder
 
             add_depth_encoder(model, self.family)
@@ -127,9 +137,13 @@ class TrajectoryVLM:
             import torch
             from egotraj_models.depth import depth_to_image
 
-            _, d = self._image(depth_to_image(record["depth"]))
-            image = {"pixel_values": torch.cat([image["pixel_values"], d["pixel_values"]], dim=1)}
-            placeholders = [self.image_token_id] * self.n_image_tokens
+            depth_ph, d = self._image(depth_to_image(record["depth"]))
+            if self.family == "vila":  # interleaved: frame, "Depth:", depth map, one vision tower for both
+                image = {"pixel_values": torch.cat([image["pixel_values"], d["pixel_values"]], dim=0)}
+                placeholders = placeholders + self.depth_marker + depth_ph
+            else:  # 6 channels: the depth copy of the encoder takes the last 3
+                image = {"pixel_values": torch.cat([image["pixel_values"], d["pixel_values"]], dim=1)}
+                placeholders = [self.image_token_id] * self.n_image_tokens
         prompt = placeholders + self.prompt_ids(record)
         target = self.target_ids(record) if with_target else []
         return Encoded(prompt + target, [IGNORE] * len(prompt) + target, image)
@@ -191,7 +205,9 @@ class TrajectoryVLM:
         if do_sample:
             gen["top_p"] = top_p
         if constrained:
-            start, eos = batch["input_ids"].shape[1], self.tokenizer.eos_token_id
+            # the ids the hook sees: prompt + new ones, or only the new ones where the LM is fed embeddings
+            start = 0 if self.family == "point" else batch["input_ids"].shape[1]
+            eos = self.tokenizer.eos_token_id
             gen["prefix_allowed_tokens_fn"] = lambda _, ids: self.traj.allowed_next(ids[start:].tolist(), steps, eos)
         self.model.eval()
         with torch.no_grad():

@@ -11,7 +11,7 @@ import numpy as np
 
 def args_train(p: argparse.ArgumentParser) -> None:
     """Arguments of ``egotraj train``."""
-    p.add_argument("--config", required=True, help="recipe YAML (recipes/seq2seq.yaml, recipes/blip2-opt-2.7b.yaml, ...)")
+    p.add_argument("--config", required=True, help="recipe YAML, or a shipped recipe's name (seq2seq, usst, blip2-opt-2.7b, vila-3b, minigpt3d, ...)")
     p.add_argument("--data", default=None, help="override the recipe's dataset")
     p.add_argument("--model", default=None, help="override the recipe's model (a local checkpoint directory)")
     p.add_argument("--output-dir", default=None)
@@ -39,8 +39,9 @@ def resolve_recipe(path: str) -> Path:
     shipped = files("egotraj_models").joinpath("recipes", name)
     if shipped.is_file():
         return Path(str(shipped))
-    raise FileNotFoundError(f"{path}: no such recipe (shipped: seq2seq, blip2-opt-2.7b, llava-1.5-7b, qwen2-vl-2b, "
-                            "caption-blip2)")
+    names = sorted(f.name.removesuffix(".yaml") for f in files("egotraj_models").joinpath("recipes").iterdir()
+                   if f.name.endswith(".yaml"))
+    raise FileNotFoundError(f"{path}: no such recipe (shipped: {', '.join(names)})")
 
 
 def run_train(args: argparse.Namespace) -> int:

@@ -59,3 +59,50 @@ def format_table5(rows: dict[str, dict]) -> str:
 def to_json(table3: dict, table5: dict) -> str:
     """Both tables as JSON."""
     return json.dumps({"table3": table3, "table5": table5}, indent=1, default=float)
+
+
+#: verb families of the synthetic world's motions, for per-family breakdowns
+VERB_FAMILIES = {"translate": ("pick up", "lift", "put down", "move", "push", "pull", "hand over"),
+                 "rotate": ("rotate", "flip", "pour"), "oscillate": ("shake", "stir"), "open": ("open",)}
+
+
+def by_family(preds: list, gts: list[np.ndarray], records: list[dict], key: str = "motion") -> dict:
+    """Tab. 3 metrics per verb family (:data:`VERB_FAMILIES`, by each record's ``key``), families present only."""
+    out = {}
+    for fam, verbs in VERB_FAMILIES.items():
+        idx = [i for i, r in enumerate(records) if r.get(key) in verbs]
+        if idx:
+            out[fam] = table3_row([preds[i] for i in idx], [gts[i] for i in idx], [records[i] for i in idx])
+    return out
+
+
+#: paired descriptions: the phrase, and the sign of the first-frame camera axis it moves the object along
+#: (x right; z away from the wearer: a camera looking ahead and down at the table)
+DIRECTION_PAIRS = {"to the left of the table": (0, -1), "to the right of the table": (0, 1),
+                   "forward on the table": (2, 1), "closer to himself": (2, -1)}
+
+
+def direction_agreement(predict, records: list[dict]) -> dict:
+    """How often a model moves the object the way the description says, over paired descriptions.
+
+    Every record becomes four, ``"C moves the <object> <phrase>."`` for each :data:`DIRECTION_PAIRS`
+    phrase, first frame and initial pose unchanged; ``predict(records) -> [(T, 6) or None]``. Returns the
+    share of predictions whose final displacement has the phrase's sign on its axis, per phrase and overall.
+    """
+    from egotraj_data.text import normalize_description
+
+    if not records:
+        return {}
+    variants, wants = [], []
+    for r in records:
+        for phrase, want in DIRECTION_PAIRS.items():
+            text = f"C moves the {r.get('object_name', 'object')} {phrase}."
+            variants.append({**r, "action_description": text, "action_normalized": normalize_description(text)})
+            wants.append((phrase, *want))
+    preds = predict(variants)
+    hits: dict[str, list[bool]] = {p: [] for p in DIRECTION_PAIRS}
+    for p, (phrase, axis, sign) in zip(preds, wants):
+        hits[phrase].append(p is not None and sign * (p[-1, axis] - p[0, axis]) > 0)
+    out = {p: float(np.mean(h)) for p, h in hits.items()}
+    out["all"] = float(np.mean([x for h in hits.values() for x in h]))
+    return out

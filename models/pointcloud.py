@@ -107,7 +107,8 @@ class PointCloudLM(nn.Module):
     def generate(self, input_ids, attention_mask=None, points=None, **kw):
         """Generate after the prompt; returns the prompt ids followed by the new ones."""
         new = self.lm.generate(inputs_embeds=self._embeds(input_ids, points), attention_mask=attention_mask, **kw)
-        return torch.cat([input_ids, new], 1)
+        prompt = input_ids.repeat_interleave(len(new) // len(input_ids), dim=0)  # num_return_sequences per prompt
+        return torch.cat([prompt, new], 1)
 
     def save_pretrained(self, out: str | Path) -> None:
         """Write the language model, the point tokenizer and ``point_lm.json`` to ``out``."""

@@ -1,4 +1,8 @@
-"""Training and inference glue for the Seq2Seq baseline (records -> tensors, Trainer, generation)."""
+"""Training and inference glue for the trained-from-scratch baselines, Seq2Seq and USST.
+
+Records -> tensors, the Trainer, generation. Both read the same batch (description embedding, first frame,
+pose features, positions and rotation matrices, first-frame camera coordinates); each model takes its part.
+"""
 
 from __future__ import annotations
 
@@ -18,46 +22,86 @@ def _image(rec: dict, size: int) -> np.ndarray:
     return (img.astype(np.float32) / 255.0).transpose(2, 0, 1)
 
 
-class Seq2SeqRunner:
-    """Holds the model, its config and text encoder; turns records into tensors and trajectories."""
+def _usst():
+    from egotraj_models import usst
 
-    def __init__(self, model: Seq2SeqTrajectory, encoder):
+    return usst
+
+
+FAMILIES = ("seq2seq", "usst")
+
+
+class Seq2SeqRunner:
+    """Holds a baseline model (Seq2Seq or USST), its config and text encoder; records -> tensors -> trajectories."""
+
+    def __init__(self, model, encoder, pose_cfg: Seq2SeqConfig | None = None):
+        """``pose_cfg``: the pose-feature bounds (the Seq2Seq model's own config for Seq2Seq)."""
         self.model, self.cfg, self.encoder = model, model.cfg, encoder
+        self.family = "usst" if type(model).__name__ == "USST" else "seq2seq"
+        self.pose_cfg = pose_cfg or model.cfg
 
     @classmethod
-    def new(cls, records: list[dict], max_steps: int = 20) -> Seq2SeqRunner:
-        """A fresh runner whose position bounds come from ``records``."""
+    def new(cls, records: list[dict], max_steps: int = 20, family: str = "seq2seq", **config) -> Seq2SeqRunner:
+        """A fresh runner whose position bounds come from ``records``; ``config``: the model config's fields."""
+        if family not in FAMILIES:
+            raise ValueError(f"baseline family must be one of {FAMILIES}, got {family!r}")
         pos = np.concatenate([r["positions"][:max_steps] for r in records])
         lo, hi = pos.min(0) - 0.05, pos.max(0) + 0.05
         enc = text_encoder()
-        cfg = Seq2SeqConfig(text_dim=enc.encode(["x"]).shape[1], max_steps=max_steps, pos_low=tuple(lo.tolist()),
-                            pos_high=tuple(hi.tolist()))
-        return cls(Seq2SeqTrajectory(cfg), enc)
+        dim = enc.encode(["x"]).shape[1]
+        pose_cfg = Seq2SeqConfig(text_dim=dim, max_steps=max_steps, pos_low=tuple(lo.tolist()),
+                                 pos_high=tuple(hi.tolist()), **(config if family == "seq2seq" else {}))
+        if family == "seq2seq":
+            return cls(Seq2SeqTrajectory(pose_cfg), enc)
+        u = _usst()
+        return cls(u.USST(u.USSTConfig(text_dim=dim, max_steps=max_steps, **config)), enc, pose_cfg)
 
     def items(self, records: list[dict]) -> list[dict]:
-        """Training items of ``records``: text embedding, image tensor and pose features."""
+        """Training items of ``records``: text embedding, image tensor, pose features, positions, rotations."""
+        from egotraj_data.geometry import rotvec_to_matrix
+
         texts = self.encoder.encode([r.get("action_normalized") or r["action_description"] for r in records])
         out = []
+        T = self.cfg.max_steps
         for r, t in zip(records, texts):
-            f = pose_features(r["positions"][: self.cfg.max_steps], r["rotvecs"][: self.cfg.max_steps], self.cfg)
-            out.append({"text": t, "image": _image(r, self.cfg.image_size), "poses": f})
+            f = pose_features(r["positions"][:T], r["rotvecs"][:T], self.pose_cfg)
+            out.append({"text": t, "image": _image(r, self.cfg.image_size), "poses": f,
+                        "positions": np.asarray(r["positions"][:T], np.float32),
+                        "rotations": rotvec_to_matrix(np.asarray(r["rotvecs"][:T], float)).astype(np.float32)})
         return out
 
     @staticmethod
     def collate(items: list[dict]) -> dict:
-        """Pad items into a batch of tensors with a step mask."""
+        """Pad items (with their last pose) into a batch of tensors with a step mask."""
         import torch
 
         T = max(len(i["poses"]) for i in items)
-        poses = np.zeros((len(items), T, 9), np.float32)
         mask = np.zeros((len(items), T), np.float32)
-        for k, i in enumerate(items):
-            n = len(i["poses"])
-            poses[k, :n], mask[k, :n] = i["poses"], 1
-            poses[k, n:] = i["poses"][-1]
-        return {"text": torch.tensor(np.stack([i["text"] for i in items])),
-                "image": torch.tensor(np.stack([i["image"] for i in items])), "poses": torch.tensor(poses),
-                "mask": torch.tensor(mask)}
+        batch = {}
+        for key in ("poses", "positions", "rotations"):
+            rows = []
+            for k, i in enumerate(items):
+                v = i[key]
+                rows.append(np.concatenate([v, np.repeat(v[-1:], T - len(v), axis=0)]))
+                mask[k, : len(v)] = 1
+            batch[key] = torch.tensor(np.stack(rows))
+        pose0 = torch.cat([batch["positions"][:, 0], torch.tensor([[1.0, 0, 0, 0, 1, 0]]).expand(len(items), 6)], 1)
+        return {**batch, "text": torch.tensor(np.stack([i["text"] for i in items])),
+                "image": torch.tensor(np.stack([i["image"] for i in items])), "mask": torch.tensor(mask),
+                "pose0": pose0}
+
+    def _generate(self, b: dict, sample: bool, generator) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per batch row, (positions (T, 3), rotvecs (T, 3)) of one decoding of the whole ``max_steps``."""
+        from egotraj_data.geometry import convert_rotation
+
+        T = self.cfg.max_steps
+        if self.family == "usst":
+            text = b["text"] if self.cfg.text else None
+            pos, R = self.model.generate(b["image"], b["pose0"], b["positions"][:, 0], T, sample=sample,
+                                         generator=generator, text=text)
+            return [(p, convert_rotation(r.astype(float), "matrix", "rotvec")) for p, r in zip(pos.numpy(), R.numpy())]
+        f = self.model.generate(b["text"], b["image"], b["poses"][:, 0], T, sample=sample, generator=generator)
+        return [features_to_pose(x, self.cfg) for x in f.numpy()]
 
     def predict(self, records: list[dict], *, samples: int = 1, sample: bool = False, seed: int = 0):
         """Per record, a list of ``samples`` (T, 6) predictions [x, y, z, roll, pitch, yaw]."""
@@ -68,18 +112,11 @@ class Seq2SeqRunner:
         b = self.collate(self.items(records))
         g = torch.Generator().manual_seed(seed)
         self.model.eval()
-        outs = []
-        for _ in range(samples):
-            f = self.model.generate(b["text"], b["image"], b["poses"][:, 0], self.cfg.max_steps,
-                                    sample=sample, generator=g).numpy()
-            outs.append(f)
+        outs = [self._generate(b, sample, g) for _ in range(samples)]
         res = []
         for k, r in enumerate(records):
             T = min(len(r["positions"]), self.cfg.max_steps)
-            preds = []
-            for f in outs:
-                preds.append(pose_6d(*features_to_pose(f[k, :T], self.cfg)))
-            res.append(preds)
+            res.append([pose_6d(o[k][0][:T], o[k][1][:T]) for o in outs])
         return res
 
     def save(self, out: Path) -> None:
@@ -88,31 +125,43 @@ class Seq2SeqRunner:
 
         out.mkdir(parents=True, exist_ok=True)
         torch.save(self.model.state_dict(), out / "seq2seq.pt")
-        (out / "seq2seq_config.json").write_text(json.dumps({"config": asdict(self.cfg),
-                                                             "text_encoder": self.encoder.name}, indent=1))
+        doc = {"family": self.family, "config": asdict(self.cfg), "text_encoder": self.encoder.name}
+        if self.family == "usst":
+            doc["pose_config"] = asdict(self.pose_cfg)
+        (out / "seq2seq_config.json").write_text(json.dumps(doc, indent=1))
 
     @classmethod
     def load(cls, path: Path) -> Seq2SeqRunner:
         """A runner written by :meth:`save`."""
         import torch
-        from egotraj_models.text_encoder import HashedBagOfWords
+        from egotraj_models.text_encoder import encoder_by_name
 
         meta = json.loads((Path(path) / "seq2seq_config.json").read_text())
-        cfg = meta["config"]
-        cfg = Seq2SeqConfig(**{**cfg, "pos_low": tuple(cfg["pos_low"]), "pos_high": tuple(cfg["pos_high"])})
-        model = Seq2SeqTrajectory(cfg)
+
+        def pose_config(d: dict) -> Seq2SeqConfig:
+            d = {"rotation": "rpy", "text_every_step": False, **d}  # checkpoints from before these defaults
+            return Seq2SeqConfig(**{**d, "pos_low": tuple(d["pos_low"]), "pos_high": tuple(d["pos_high"])})
+
+        if meta.get("family", "seq2seq") == "usst":
+            u = _usst()
+            model, pose_cfg = u.USST(u.USSTConfig(**meta["config"])), pose_config(meta["pose_config"])
+        else:
+            pose_cfg = pose_config(meta["config"])
+            model = Seq2SeqTrajectory(pose_cfg)
         model.load_state_dict(torch.load(Path(path) / "seq2seq.pt", weights_only=True))
-        enc = text_encoder() if meta["text_encoder"] != "hashed-bow" else HashedBagOfWords(cfg.text_dim)
-        return cls(model, enc)
+        return cls(model, encoder_by_name(meta["text_encoder"], model.cfg.text_dim), pose_cfg)
 
 
 def train_seq2seq(recipe, train_records, val_records, out: Path) -> Path:
-    """Train the baseline on the Trainer; keep the checkpoint with the best validation ADE (greedy)."""
+    """Train the baseline ``recipe.model`` (seq2seq or usst) on the Trainer; keep the best validation ADE (greedy).
+
+    ``recipe.extra["config"]``: fields of the model's config (``Seq2SeqConfig`` / ``USSTConfig``).
+    """
     from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
 
     from egotraj_data import metrics
 
-    runner = Seq2SeqRunner.new(train_records, recipe.max_steps_traj)
+    runner = Seq2SeqRunner.new(train_records, recipe.max_steps_traj, recipe.model, **recipe.extra.get("config", {}))
     items = runner.items(train_records)
 
     def val_ade() -> float:

@@ -15,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+STAGE_KEYS = {"epochs", "train", "lora", "lr_llm", "lr_other", "warmup_epochs"}
+
 
 @dataclass
 class Recipe:
     """A fine-tuning recipe: model, data, task and the paper's hyper-parameters."""
-    model: str  # "seq2seq", or a path / Hub id of a BLIP-2, LLaVA or Qwen2-VL checkpoint
+    model: str  # "seq2seq", "usst", or a path / Hub id of a BLIP-2, LLaVA, Qwen2-VL or VILA checkpoint
     data: str  # dataset directory or Hub id
     task: str = "trajectory"  # "trajectory" (generate trajectories) or "caption" (generate descriptions)
     with_trajectory: bool = True  # caption task: the trajectory's tokens in the prompt
@@ -39,6 +41,10 @@ class Recipe:
     freeze_vision: bool = True
     depth: bool = False  # the paper's depth extension: the depth map through a copy of the image encoder
     lora: dict | None = None  # e.g. {"r": 16, "lora_alpha": 32, "target_modules": ["q_proj", "v_proj"]}
+    # a training schedule in stages (MiniGPT-3D's: projector, then LM with LoRA), each {"epochs": ..., "train":
+    # a subset of ["projector", "embeddings", "llm"], optional "lora", "lr_llm", "lr_other", "warmup_epochs"};
+    # None: one stage training everything but the frozen vision tower
+    stages: list | None = None
     train_fraction: float = 1.0
     eval_samples: int = 64
     seed: int = 0
@@ -54,6 +60,13 @@ class Recipe:
         unknown = set(d) - {f.name for f in fields(cls)}
         if unknown:
             raise ValueError(f"{path}: unknown recipe key(s) {sorted(unknown)}")
+        for i, st in enumerate(d.get("stages") or []):
+            bad = set(st) - STAGE_KEYS
+            parts = set(st.get("train", ())) - {"projector", "embeddings", "llm"}
+            if bad or parts or "epochs" not in st:
+                raise ValueError(f"{path}: stages[{i}]: needs 'epochs'; keys {sorted(STAGE_KEYS)}, train from "
+                                 f"['projector', 'embeddings', 'llm'] (got unknown keys {sorted(bad)}, parts "
+                                 f"{sorted(parts)})")
         return cls(**d)
 
 
@@ -98,11 +111,12 @@ def keep_best(score, save, out: Path, name: str, *, higher_is_better: bool = Fal
     class KeepBest(TrainerCallback):
         def __init__(self):
             self.best = {"loss": float("inf"), "epoch": None}
+            self.offset = 0.0  # epochs of the schedule's earlier stages
 
         def on_epoch_end(self, args, state, control, model=None, **kw):
             value = sign * float(score())
             if (np.isfinite(value) and value < self.best["loss"]) or self.best["epoch"] is None:
-                self.best.update(loss=value if np.isfinite(value) else float("inf"), epoch=state.epoch)
+                self.best.update(loss=value if np.isfinite(value) else float("inf"), epoch=self.offset + state.epoch)
                 save()
             if model is not None:
                 model.train()
@@ -154,9 +168,12 @@ def train(recipe: Recipe, *, train_records: list[dict] | None = None, val_record
     out = Path(recipe.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "recipe.json").write_text(json.dumps(asdict(recipe), indent=1))
-    if recipe.model == "seq2seq":
+    from transformers import set_seed
+
+    set_seed(recipe.seed)  # fresh weights (a baseline, new token rows) as reproducible as the training order
+    if recipe.model in ("seq2seq", "usst"):
         if recipe.task != "trajectory":
-            raise ValueError(f"recipe {recipe.output_dir}: the Seq2Seq baseline only generates trajectories")
+            raise ValueError(f"recipe {recipe.output_dir}: the {recipe.model} baseline only generates trajectories")
         from egotraj_models.seq2seq_train import train_seq2seq
 
         return train_seq2seq(recipe, train_records, val_records, out)

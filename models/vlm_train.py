@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 LLM_MARKERS = ("language_model", "lm_head")  # + PointCloudLM's "lm." prefix
 VISION_MARKERS = ("vision_model", "vision_tower", "visual", "vision_encoder")
+EMBED_MARKERS = ("embed_tokens", "lm_head")
 
 
 def load_vlm(path: str, *, points: bool = False):
@@ -16,8 +18,13 @@ def load_vlm(path: str, *, points: bool = False):
     (the user supplies the weights). ``points``: build a :class:`PointCloudLM` over the causal LM at ``path``;
     a directory holding ``point_lm.json`` is always loaded as one.
     """
+    from egotraj_models import vila
     from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
 
+    if (Path(path) / vila.MARKER).exists():
+        return vila.load_vila_checkpoint(path)
+    if vila.is_vila_release(path) or vila.is_vila_release(_hub_vila(path)):
+        return vila.load_vila_release(_hub_vila(path) if not Path(path).exists() else path)
     if (Path(path) / "point_lm.json").exists():
         from egotraj_models.pointcloud import PointCloudLM
 
@@ -30,10 +37,28 @@ def load_vlm(path: str, *, points: bool = False):
             AutoImageProcessor.from_pretrained(path))
 
 
+def _hub_vila(path: str) -> str:
+    """The local snapshot of a Hub VILA release (``llava_llama`` in its config.json), or ``path`` unchanged."""
+    if Path(path).exists() or path.count("/") != 1:
+        return path
+    from huggingface_hub import hf_hub_download, snapshot_download
+    from huggingface_hub.errors import EntryNotFoundError, LocalEntryNotFoundError, RepositoryNotFoundError
+
+    try:
+        cfg = json.loads(Path(hf_hub_download(path, "config.json")).read_text())
+    except (EntryNotFoundError, LocalEntryNotFoundError, RepositoryNotFoundError, OSError):
+        return path
+    return snapshot_download(path) if cfg.get("model_type") == "llava_llama" else path
+
+
 def save_vlm(vlm, out: Path) -> None:
     """Write the model, tokenizer and image processor to ``out``."""
+    from egotraj_models import vila
+
     out.mkdir(parents=True, exist_ok=True)
     vlm.model.save_pretrained(out)
+    if vila.is_vila(vlm.model):
+        vila.save_projector_spec(vlm.model, out)
     vlm.tokenizer.save_pretrained(out)
     if vlm.image_processor is not None:
         vlm.image_processor.save_pretrained(out)
@@ -119,13 +144,17 @@ def load_trained(path: str | Path, **overrides):
     meta = {"task": "trajectory", **json.loads(meta_file.read_text()), **overrides}
     vlm = make_adapter(model, tok, improc, TrajectoryTokenizer.load(Path(path) / "trajectory_tokenizer.json"),
                        **meta)
-    if meta.get("depth"):
+    if meta.get("depth") and vlm.family != "vila":  # VILA reads depth as a second image: no copy to restore
         _restore_depth_encoder(model, Path(path))
     return vlm
 
 
 def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
-    """Fine-tune per the recipe (paper's optimisation); keep the best-validation checkpoint in ``out``."""
+    """Fine-tune per the recipe (paper's optimisation); keep the best-validation checkpoint in ``out``.
+
+    With ``recipe.stages`` each stage trains its parts with its own optimiser and warm-up; the checkpoint
+    kept is the best epoch of the last stage (the earlier ones prepare it, as MiniGPT-3D's do).
+    """
     from egotraj_models.tokenizer import TrajectoryTokenizer
     from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
 
@@ -138,20 +167,48 @@ def train_vlm(recipe, train_records, val_records, out: Path) -> Path:
     if recipe.task == "caption":
         meta.update(with_trajectory=recipe.with_trajectory, max_new_tokens=recipe.max_new_tokens)
     vlm = make_adapter(model, tok, improc, traj, **meta)
-    if recipe.freeze_vision:
-        for name, p in model.named_parameters():
-            if any(m in name for m in VISION_MARKERS):
-                p.requires_grad_(False)
-    if recipe.lora:
-        model = vlm.model = _with_lora(model, recipe.lora)
-    groups = param_groups(model, lambda n: any(m in n for m in LLM_MARKERS) or n.startswith("lm."), recipe.lr_llm,
-                          recipe.lr_other, recipe.weight_decay)
     (out / "egotraj_vlm.json").write_text(json.dumps(meta))
     score, name = _validation_score(vlm, recipe, val_records)
     best = keep_best(score, lambda: save_vlm(_merged(vlm), out), out, name, higher_is_better=recipe.task == "caption")
-    _trainer(model, recipe, _ListDataset(train_records), vlm.collate, groups, [best]).train()
+    stages = recipe.stages or [{"epochs": recipe.epochs, "train": ["projector", "llm"], "lora": recipe.lora}]
+    for k, stage in enumerate(stages):
+        if k == len(stages) - 1 and k:  # the checkpoint is the final stage's best; earlier stages align
+            best.best = {"loss": float("inf"), "epoch": None}
+        sub = replace(recipe, **{k: stage[k] for k in ("epochs", "lr_llm", "lr_other", "warmup_epochs") if k in stage})
+        if stage.get("lora") and not hasattr(vlm.model, "peft_config"):
+            vlm.model = _with_lora(vlm.model, stage["lora"])
+        _set_trainable(vlm.model, set(stage.get("train", ("projector", "llm"))), recipe.freeze_vision)
+        groups = param_groups(vlm.model, _is_llm, sub.lr_llm, sub.lr_other, recipe.weight_decay)
+        _trainer(vlm.model, sub, _ListDataset(train_records), vlm.collate, groups, [best]).train()
+        best.offset += sub.epochs
     best.write()
     return out
+
+
+def _is_llm(name: str) -> bool:
+    """Whether a parameter belongs to the language model (PointCloudLM's ``lm.``, under peft's prefix too)."""
+    return any(m in name for m in LLM_MARKERS) or ".lm." in f".{name}"
+
+
+def _set_trainable(model, parts: set, freeze_vision: bool) -> None:
+    """Which parameters train in a stage of the schedule.
+
+    ``parts``: ``"llm"`` the language model (under LoRA only its adapters and peft's ``modules_to_save``),
+    ``"embeddings"`` its input and output embeddings (where the new trajectory tokens live; with ``"llm"``
+    too), ``"projector"`` everything else (projector, Q-Former, point or depth encoders). Vision towers stay
+    frozen under ``freeze_vision``.
+    """
+    lora = hasattr(model, "peft_config")
+    for name, p in model.named_parameters():
+        peft_ok = not lora or not _is_llm(name) or "lora_" in name or "modules_to_save" in name
+        if freeze_vision and any(m in name for m in VISION_MARKERS):
+            p.requires_grad_(False)
+        elif any(m in name for m in EMBED_MARKERS):
+            p.requires_grad_(bool(parts & {"llm", "embeddings"}) and peft_ok)
+        elif _is_llm(name):
+            p.requires_grad_("llm" in parts and peft_ok)
+        else:
+            p.requires_grad_("projector" in parts)
 
 
 def _validation_score(vlm, recipe, val_records):

@@ -23,6 +23,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
         q.add_argument("--head-motion", type=float, default=1.0,
                        help="scale of the head motion (1 = ~2 deg / 1.5 cm; 0 = still camera)")
         q.add_argument("--threads", type=int, default=1, help="ray-casting threads (default 1)")
+        q.add_argument("--directed", action="store_true",
+                       help="grounded descriptions: 'to the left', 'clockwise', 'towards himself' decide the motion")
         if name == "egoexo4d":
             q.add_argument("--actions", type=int, default=2, help="described actions per take (default 2)")
         if name == "clip":
@@ -40,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     if args.size < 16 or args.size > 1408:
         raise ValueError(f"--size must be in [16, 1408], got {args.size}")
     cfg = TakeConfig(width=args.size, height=args.size, supersample=args.supersample, threads=args.threads,
-                     head_rot_deg=2.0 * args.head_motion, head_trans_cm=1.5 * args.head_motion)
+                     head_rot_deg=2.0 * args.head_motion, head_trans_cm=1.5 * args.head_motion,
+                     directed=args.directed)
     if args.layout == "egoexo4d":
         from dataclasses import replace
 

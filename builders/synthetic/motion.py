@@ -7,7 +7,7 @@ about its base (or, for tilts and flips, about its centre), so the verb decides 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -134,11 +134,28 @@ class Primitive:
 
 
 def sample_primitive(verb: str, size: tuple[float, float, float], rng: np.random.Generator, *,
-                     height: float = 0.0) -> Primitive:
+                     height: float = 0.0, direction: np.ndarray | None = None) -> Primitive:
     """Randomised parameters for ``verb`` on an object of ``size`` (w, d, h) lifted by ``height`` now.
 
-    World axes: +x right of the wearer, +y away from the wearer, z up.
+    World axes: +x right of the wearer, +y away from the wearer, z up. ``direction`` (world): where the
+    object goes (move: a horizontal unit vector) or where its top tilts (flip, pour: horizontal), or the
+    sense of a rotation about up (rotate: +/- z); ``rng`` makes the same draws either way.
     """
+    prim = _sample_primitive(verb, size, rng, height)
+    if direction is None:
+        return prim
+    d = np.asarray(direction, float)
+    if verb == "move":
+        return replace(prim, translation=np.linalg.norm(prim.translation) * d)
+    if verb == "rotate":
+        return replace(prim, angle=float(np.sign(d[2]) * abs(prim.angle)))
+    if verb in ("flip", "pour"):
+        return replace(prim, axis=np.cross([0.0, 0.0, 1.0], d), angle=abs(prim.angle))
+    return prim
+
+
+def _sample_primitive(verb: str, size: tuple[float, float, float], rng: np.random.Generator,
+                      height: float) -> Primitive:
     h = size[2]
     up = np.array([0.0, 0.0, 1.0])
     centre = np.array([0.0, 0.0, h / 2])

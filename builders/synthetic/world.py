@@ -76,6 +76,13 @@ class TakeConfig:
     head_rot_deg: float = 2.0
     head_trans_cm: float = 1.5
     threads: int = 1
+    # grounded descriptions: the words decide the motion's direction ("to the left", "clockwise",
+    # "towards himself") for move / rotate / flip / pour; off, those directions are random and the text is
+    # silent or (for "move ... to the {side}") uninformative. Off by default, so takes keep their bytes.
+    directed: bool = False
+    # the verbs an action is drawn from, where the object's category allows one of them (None: all its verbs);
+    # model benchmarks use it to weight the motions whose rotation matters
+    verbs: tuple[str, ...] | None = None
 
 
 @dataclass
@@ -235,25 +242,29 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
         ts = 2.5 + cfg.spacing_s * k + rng.uniform(-0.2, 0.2)
         dur = rng.uniform(1.2, 2.0)
         start = ts - dur / 2 + rng.uniform(-0.3, 0.3)
-        b, verb = _choose_action(rng, k, towel, lid, manip, state)
-        _animate(rng, b, verb, times, start, dur, poses, fold, hand)
+        b, verb = _choose_action(rng, k, towel, lid, manip, state, cfg.verbs)
+        phrase, direction = _direction(np.random.default_rng([seed, 7, k]), verb) if cfg.directed else (None, None)
+        _animate(rng, b, verb, times, start, dur, poses, fold, hand, direction)
         template, lemma = TEMPLATES[verb][int(rng.integers(len(TEMPLATES[verb])))]
         side = "left" if rng.random() < 0.5 else "right"
+        if phrase is not None:
+            template, lemma = phrase
         text = template.format(o=b.meta["object_name"], side=side)
         actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(start + dur),
                               float(ts), text, lemma))
     return Take(cfg, seed, scene.bodies, poses, camera, actions, fold, duration, head)
 
 
-def _choose_action(rng, k: int, towel, lid, manip: list[Body], state: dict) -> tuple[Body, str]:
+def _choose_action(rng, k: int, towel, lid, manip: list[Body], state: dict,
+                   only: tuple[str, ...] | None = None) -> tuple[Body, str]:
     """Pick the body and verb of the k-th action.
 
     Which body the k-th action moves and its verb: the towel or the lid first if there is one, else a
     manipulable object (the held one more likely), with a verb its category and state allow.
     """
-    if k == 0 and towel is not None and rng.random() < 0.5:
+    if k == 0 and towel is not None and rng.random() < 0.5 and (only is None or "fold" in only):
         return towel, "fold"
-    if k == 0 and lid is not None:
+    if k == 0 and lid is not None and (only is None or "open" in only):
         return lid, "open"
     live = [m for m in manip if state[m.name] != "gone"] or manip
     held = [m for m in live if state[m.name] == "held"]
@@ -261,13 +272,51 @@ def _choose_action(rng, k: int, towel, lid, manip: list[Body], state: dict) -> t
     verbs = CATEGORIES[b.meta["category"]].verbs
     if state[b.name] == "held":
         verbs = tuple(v for v in (*verbs, "put down") if v in mo.ALLOWED_WHEN_HELD)
+    if only is not None:
+        verbs = tuple(v for v in verbs if v in only) or verbs
     verb = str(rng.choice(verbs))
     state[b.name] = mo.NEXT_STATE.get(verb, state[b.name])
     return b, verb
 
 
-def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: dict, fold, hand) -> None:
-    """Write the action's motion into ``poses`` (or the towel's ``fold``), and the hand's grasp around it."""
+#: grounded descriptions: per verb, (template, lemma, world direction); a horizontal unit vector is where the
+#: object goes (move) or where its top tilts (flip, pour), +/- z the sense of a rotation about up (rotate)
+DIRECTED: dict[str, tuple[tuple[str, str, tuple[float, float, float]], ...]] = {
+    "move": (("C moves the {o} to the left of the table.", "move", (-1, 0, 0)),
+             ("C moves the {o} to the right of the table.", "move", (1, 0, 0)),
+             ("C moves the {o} forward on the table.", "move", (0, 1, 0)),
+             ("C moves the {o} closer to himself.", "move", (0, -1, 0))),
+    "rotate": (("C rotates the {o} clockwise.", "rotate", (0, 0, -1)),
+               ("C rotates the {o} counterclockwise.", "rotate", (0, 0, 1))),
+    "flip": (("C flips the {o} over to the left.", "flip", (-1, 0, 0)),
+             ("C flips the {o} over to the right.", "flip", (1, 0, 0)),
+             ("C turns the {o} over towards himself.", "turn over", (0, -1, 0)),
+             ("C turns the {o} over away from himself.", "turn over", (0, 1, 0))),
+    "pour": (("C tilts the {o} to the left to pour.", "tilt", (-1, 0, 0)),
+             ("C tilts the {o} to the right to pour.", "tilt", (1, 0, 0)),
+             ("C pours from the {o} towards himself.", "pour", (0, -1, 0)),
+             ("C pours from the {o} forward.", "pour", (0, 1, 0))),
+}
+
+
+def _direction(rng, verb: str) -> tuple[tuple[str, str] | None, np.ndarray | None]:
+    """A grounded description of ``verb`` and its world direction, or ``(None, None)`` for other verbs."""
+    if verb not in DIRECTED:
+        return None, None
+    template, lemma, d = DIRECTED[verb][int(rng.integers(len(DIRECTED[verb])))]
+    d = np.asarray(d, float)
+    if verb == "move":  # "to the left" is a direction give or take 25 degrees
+        a = np.arctan2(d[1], d[0]) + np.radians(rng.uniform(-25, 25))
+        d = np.array([np.cos(a), np.sin(a), 0.0])
+    return (template, lemma), d
+
+
+def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: dict, fold, hand,
+             direction: np.ndarray | None = None) -> None:
+    """Write the action's motion into ``poses`` (or the towel's ``fold``), and the hand's grasp around it.
+
+    ``direction``: the world direction the description gives (see :data:`DIRECTED`), or None.
+    """
     end = start + dur
     sel = (times >= start) & (times <= end)
     s = (times[sel] - start) / dur
@@ -277,7 +326,7 @@ def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: di
         fold[after] = 1.0
     else:
         start_pose = poses[b.name][int(np.searchsorted(times, start))]
-        prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=float(start_pose[2, 3]))
+        prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=float(start_pose[2, 3]), direction=direction)
         poses[b.name][sel] = prim.poses(start_pose, s)
         poses[b.name][after] = prim.poses(start_pose, np.array([1.0]))[0]
     if hand is not None:

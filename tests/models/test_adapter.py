@@ -39,7 +39,7 @@ def fitted(recs):
     return tok.fit([tok.to_6d(r["positions"], r["rotvecs"]) for r in recs])
 
 
-@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl"])
+@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl", "vila"])
 def test_forward_backward_generate_and_label_mask(family, text_tokenizer):
     tok = text_tokenizer()
     model, improc = build(family, tok)
@@ -97,7 +97,7 @@ def test_no_ground_truth_waypoint_leaks_into_the_prompt(text_tokenizer):
     assert len(bins & set(vlm2.prompt_ids(recs[0]))) > 0 and traj.parse(vlm2.target_ids(recs[0])).trajectory.shape[0] == 4
 
 
-@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl"])
+@pytest.mark.parametrize("family", ["blip2", "llava", "qwen2_vl", "vila"])
 def test_overfits_eight_samples_to_within_one_bin(family, text_tokenizer):
     """A real learning test: greedy decoding reproduces the 8 training trajectories."""
     tok = text_tokenizer()

@@ -208,6 +208,7 @@ def test_point_cloud_model_generates_trajectories_too():
     assert torch.isfinite(loss)
     gens = vlm.generate(recs, max_steps=3)
     assert len(gens) == 2 and all(len(g) == 1 for g in gens)
+    assert all(g[0].ok for g in gens), [g[0].reason for g in gens]  # constrained decoding: every output parses
     with pytest.raises(ValueError, match="'points' must be"):
         vlm.collate([dict(recs[0], points=np.zeros((0, 6)))])
 

@@ -89,3 +89,24 @@ def test_recipes_ship_with_the_package():
         if name != "seq2seq":
             assert r.lr_llm == 2e-5 and r.lr_other == 2e-4 and r.freeze_vision
         assert r.depth is name.endswith("-depth")
+
+
+def test_six_d_features_decode_degenerate_predictions_to_rotations():
+    from egotraj_models.seq2seq import six_d_to_matrix
+
+    R = six_d_to_matrix(np.array([[-1.0] * 6, [0.0] * 6, [1, 0, 0, 2, 0, 0]]))  # clamped, zero, parallel
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
+    np.testing.assert_allclose(R.transpose(0, 2, 1) @ R, np.tile(np.eye(3), (3, 1, 1)), atol=1e-9)
+
+
+def test_a_checkpoint_from_before_the_6d_default_reads_rpy(recs, tmp_path):
+    import json
+
+    runner = Seq2SeqRunner.new(recs[:8], 20, rotation="rpy")
+    runner.save(tmp_path)
+    meta = json.loads((tmp_path / "seq2seq_config.json").read_text())
+    del meta["config"]["rotation"], meta["family"]  # as written before
+    (tmp_path / "seq2seq_config.json").write_text(json.dumps(meta))
+    again = Seq2SeqRunner.load(tmp_path)
+    assert again.cfg.rotation == "rpy"
+    np.testing.assert_allclose(again.predict(recs[:2])[0][0], runner.predict(recs[:2])[0][0], atol=1e-6)

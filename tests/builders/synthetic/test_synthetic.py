@@ -264,3 +264,35 @@ def test_cli_synth_clip(tmp_path, capsys):
     assert n == len(gt["frames"]) == len(gt["positions"]) == len(list((tmp_path / "depth").glob("*.png")))
     assert cv2.imread(str(tmp_path / "mask.png"), cv2.IMREAD_UNCHANGED).any()
     assert main(["synth", "clip", "--out", str(tmp_path / "x"), "--size", "8"]) == 2
+
+
+def test_directed_takes_move_the_way_their_words_say_and_change_nothing_else():
+    from egotraj_builders.synthetic.world import DIRECTED
+    from scipy.spatial.transform import Rotation
+
+    seen = set()
+    for seed in range(60):
+        plain = sample_take(seed, replace(SMALL, actions=1, supersample=1))
+        tk = sample_take(seed, replace(SMALL, actions=1, supersample=1, directed=True))
+        a = tk.actions[0]
+        if a.verb not in DIRECTED:  # other verbs: the same take, byte for byte
+            assert a.text == plain.actions[0].text
+            assert all(np.array_equal(tk.poses[k], plain.poses[k]) for k in tk.poses)
+            continue
+        template, lemma, d = next(x for x in DIRECTED[a.verb] if x[0].format(o=a.object_name) == a.text)
+        P = tk.poses[a.body]
+        start, end = P[0], P[-1]
+        seen.add(a.verb)
+        if a.verb == "move":
+            step = end[:3, 3] - start[:3, 3]
+            assert np.dot(step[:2], d[:2]) > 0.9 * np.linalg.norm(step[:2])  # within 25 degrees of the words
+        elif a.verb == "rotate":  # clockwise seen from above: negative about +z
+            rel = Rotation.from_matrix(end[:3, :3] @ start[:3, :3].T).as_rotvec()
+            assert np.sign(rel[2]) == np.sign(d[2]) and abs(rel[2]) > np.radians(50)
+        else:  # flip, pour: the object's top tilts towards the stated side on the way
+            angle = [np.arccos(np.clip((np.trace(p[:3, :3] @ start[:3, :3].T) - 1) / 2, -1, 1)) for p in P]
+            mid = P[int(np.argmax(np.asarray(angle) > 0.5))]  # well into the tilt, before a flip's far side
+            up = mid[:3, :3] @ np.linalg.inv(start[:3, :3]) @ np.array([0.0, 0.0, 1.0])
+            assert np.dot(up[:2], d[:2]) > 0.95 * np.linalg.norm(up[:2])
+        assert a.verb_lemma == lemma
+    assert {"move", "rotate"} <= seen
