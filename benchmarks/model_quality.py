@@ -20,7 +20,8 @@ left" / "to the right" / "forward" / "closer" says) and a data-scaling run of Se
 Targets: Seq2Seq ADE >= 40 % below the better text-blind baseline (all verbs); GD <= 0.8 x "still" on the
 rotation set.
 
-Run: ``python benchmarks/model_quality.py [--families seq2seq,usst,...] [--epochs 15 --vlm-epochs 6]``.
+Run: ``python benchmarks/model_quality.py [--families seq2seq,usst,...] [--epochs 15 --vlm-epochs 4]``
+(``--load seq2seq=DIR`` evaluates a checkpoint an earlier run trained on the same records instead).
 """
 
 from __future__ import annotations
@@ -193,14 +194,18 @@ def main() -> None:
     ap.add_argument("--train", type=int, default=1200, help="takes of every verb (+ half as many rotation-verb takes)")
     ap.add_argument("--test", type=int, default=150)
     ap.add_argument("--epochs", type=float, default=15, help="Seq2Seq / USST epochs")
-    ap.add_argument("--vlm-epochs", type=float, default=6)
+    ap.add_argument("--vlm-epochs", type=float, default=4)
     ap.add_argument("--hidden", type=int, default=64, help="the tiny VLMs' width")
     ap.add_argument("--samples", type=int, default=10, help="best-of-N")
     ap.add_argument("--families", default=",".join(ALL))
     ap.add_argument("--plot", type=Path, default=Path("benchmarks/model_scaling.png"))
     ap.add_argument("--no-scaling", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--load", action="append", default=[], metavar="FAMILY=DIR",
+                    help="evaluate this family's checkpoint (trained by an earlier run on the same data) instead "
+                         "of training it")
     args = ap.parse_args()
+    loaded = dict(x.split("=", 1) for x in args.load)
     t0 = time.perf_counter()
     train_records, tests = _data(args)
     gts = {t: ground_truth(r, 20) for t, r in tests.items()}
@@ -212,7 +217,10 @@ def main() -> None:
     failed = {}
     for family in args.families.split(","):
         try:
-            outs[family], times[family] = _train(family, train_records, work, args)
+            if family in loaded:
+                outs[family], times[family] = Path(loaded[family]), float("nan")
+            else:
+                outs[family], times[family] = _train(family, train_records, work, args)
             preds[family], samples[family] = {}, {}
             for t in tests:
                 preds[family][t], samples[family][t] = _predict(outs[family], tests[t], args.samples)
