@@ -143,7 +143,6 @@ def load_vila_release(path: str | Path):
     model = vila_llava(vision.config, llm.config, projector, image_token_id=tok.convert_tokens_to_ids(IMAGE_TOKEN),
                        select_layer=int(top.get("mm_vision_select_layer", -2)), device="meta")
     model.model.vision_tower, model.model.language_model, model.lm_head = vision, llm.model, llm.lm_head
-    model.model.multi_modal_projector = projector
     return model, tok, _image_processor(p / "vision_tower", vision.config.image_size)
 
 

@@ -23,8 +23,9 @@ def load_vlm(path: str, *, points: bool = False):
 
     if (Path(path) / vila.MARKER).exists():
         return vila.load_vila_checkpoint(path)
-    if vila.is_vila_release(path) or vila.is_vila_release(_hub_vila(path)):
-        return vila.load_vila_release(_hub_vila(path) if not Path(path).exists() else path)
+    release = _hub_vila(path)  # a local path unchanged; a Hub VILA release's snapshot
+    if vila.is_vila_release(release):
+        return vila.load_vila_release(release)
     if (Path(path) / "point_lm.json").exists():
         from egotraj_models.pointcloud import PointCloudLM
 
