@@ -1,20 +1,34 @@
-"""Extraction accuracy against the synthetic world's exact ground truth.
+"""Extraction accuracy against the synthetic world's exact ground truth, on tuning or held-out scenes.
 
-Runs the pipeline (oracle mask, oracle depth, built-in LK tracker) on synthetic 448² clips and prints,
-mean over clips: position ADE / FDE (cm), rotation GD (degrees), camera rotation (degrees) and
-translation (cm) error, for exact depth and for monocular-like depth noise at 2 %, with given camera
-poses (isolates the object's motion) and with registration (end to end), plus seconds per frame.
+Runs the pipeline (oracle mask, oracle depth, built-in LK tracker) on synthetic 448² clips and prints, per
+depth-error level and camera mode, mean and worst clip: position ADE / FDE (cm), rotation GD (degrees),
+camera rotation (degrees) and translation (cm) error, with the curation yield (kept / total) beside every
+figure, and seconds per frame. Camera modes: ``given`` (true camera poses: isolates the object's motion)
+and ``registration`` (end to end).
 
-Run: ``python benchmarks/extraction_accuracy.py [--clips 6] [--size 448] [--preset egotraj]``.
+Protocols (seeds disjoint):
+- ``tuning``: seeds 0.. in the tuning scene and depth-noise families, the clips every method choice of this
+  project was made on;
+- ``heldout``: seeds 1000.. in the held-out scene family (another room, clutter and object mix, tilted
+  tables, objects on risers, symmetric objects turned about their axis: ``synthetic/heldout.py``) and the
+  held-out noise family (``synthetic/noise.py``). No method choice may be made on it: report it as it comes.
+
+Symmetric objects (cans, bottles, bowls): GD is also split into the part about the object's symmetry axis
+(unobservable from shape; only texture shows it) and the rest.
+
+Run: ``python benchmarks/extraction_accuracy.py --protocol heldout --clips 20 --levels 0 0.01 0.02 0.05
+--jobs 2 --workdir /tmp/acc``; per-run results are cached in the workdir, so a stopped run resumes.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -26,66 +40,157 @@ from egotraj_builders.config import load_config
 from egotraj_builders.pipeline import extract
 from egotraj_builders.synthetic.clip_layout import write_clip
 from egotraj_builders.synthetic.world import TakeConfig
+from scipy.spatial.transform import Rotation
+from tqdm import tqdm
 
 from egotraj_data import geometry as G
 
+FIRST_SEED = {"tuning": 0, "heldout": 1000}
+KEYS = ("ade_cm", "fde_cm", "gd_deg", "gd_obs_deg", "cam_rot_deg", "cam_trans_cm")
+
+
+def twist_swing_deg(R_est: np.ndarray, R_gt: np.ndarray, axis0: np.ndarray) -> tuple[float, float]:
+    """Mean rotation error (degrees) about the symmetry axis (twist) and off it (swing).
+
+    ``R_*`` (T, 3, 3) rotations in first-frame camera coordinates; ``axis0`` the axis at t = 0, same frame.
+    """
+    E = Rotation.from_matrix(R_est @ np.transpose(R_gt, (0, 2, 1)))
+    q = E.as_quat()  # x, y, z, w
+    axes = R_gt @ (axis0 / np.linalg.norm(axis0))  # the axis at t, where the error acts
+    proj = np.einsum("ti,ti->t", q[:, :3], axes)
+    twist = 2 * np.arctan2(np.abs(proj), np.abs(q[:, 3]))
+    tw = Rotation.from_rotvec((np.sign(proj * q[:, 3]) * twist)[:, None] * axes)
+    swing = (E * tw.inv()).magnitude()
+    return float(np.degrees(twist.mean())), float(np.degrees(swing.mean()))
+
 
 def errors(res, gt) -> dict:
+    """Per-clip errors of an extraction ``res`` against the ground truth dict ``gt``."""
     d = np.linalg.norm(res.positions - np.asarray(gt["positions"]), axis=1)
-    gd = G.geodesic_angle(G.rotvec_to_matrix(res.rotvecs), G.rotvec_to_matrix(np.asarray(gt["rotvecs"])))
+    R_est, R_gt = G.rotvec_to_matrix(res.rotvecs), G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))
+    gd = G.geodesic_angle(R_est, R_gt)
     cp = np.asarray(gt["camera_poses"])
     ct = np.linalg.norm(res.camera_poses[:, :3, 3] - cp[:, :3, 3], axis=1)
     cr = G.geodesic_angle(res.camera_poses[:, :3, :3], cp[:, :3, :3])
-    return {"ade_cm": 100 * d.mean(), "fde_cm": 100 * d[-1], "gd_deg": np.degrees(gd.mean()),
-            "cam_rot_deg": np.degrees(cr.mean()), "cam_trans_cm": 100 * ct.mean()}
+    out = {"ade_cm": 100 * d.mean(), "fde_cm": 100 * d[-1], "gd_deg": np.degrees(gd.mean()),
+           "cam_rot_deg": np.degrees(cr.mean()), "cam_trans_cm": 100 * ct.mean()}
+    if gt.get("symmetric"):
+        out["gd_about_axis_deg"], out["gd_off_axis_deg"] = twist_swing_deg(R_est, R_gt, np.asarray(gt["symmetry_axis"]))
+    return {k: float(v) for k, v in out.items()}
 
 
-def main() -> None:
+def run_one(job: tuple) -> dict:
+    """One (clip, level, mode) run: render the clip if needed, extract, score; cached as JSON in the workdir."""
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)  # one core, and deterministic (threaded reductions are not)
+    work, protocol, seed, size, level, mode, preset, extra = job
+    tag = hashlib.sha256(json.dumps(extra, sort_keys=True).encode()).hexdigest()[:8] if extra else ""
+    cache = Path(work) / "runs" / f"{protocol}-{seed}-{level:g}-{mode}-{preset}{tag and '-' + tag}.json"
+    if cache.exists():
+        return json.loads(cache.read_text())
+    d = Path(work) / f"{protocol}-clip{seed}"
+    if not (d / "ground_truth.json").exists():
+        write_clip(d, seed, TakeConfig(width=size, height=size, scene=protocol), progress=False)
+    gt = json.loads((d / "ground_truth.json").read_text())
+    clip = read_clip(d)
+    family = "heldout" if protocol == "heldout" else "tuning"
+    over = {**extra, "depth": {"backend": "oracle", "params": {"noise_level": level, "seed": seed, "family": family}}}
+    if mode == "given":
+        clip = replace(clip, T_world_camera=np.asarray(gt["camera_poses"]))
+        over["camera"] = {"backend": "given"}
+    t0 = time.perf_counter()
+    res = extract(clip, load_config(preset, over))
+    row = {"seed": seed, "verb": gt["verb"], "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")),
+           "s_per_frame": (time.perf_counter() - t0) / clip.n_frames, "n_frames": clip.n_frames,
+           "kept": res.positions is not None and res.dropped is None,
+           "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
+           "detected": None if res.symmetry is None else res.symmetry.quality}
+    if res.positions is not None:
+        row.update(errors(res, gt))
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_suffix(".tmp")
+    tmp.write_text(json.dumps(row))
+    tmp.replace(cache)
+    return row
+
+
+def summarise(rs: list[dict]) -> dict:
+    """Mean and worst clip over the kept clips, the yield, and the symmetric clips' split."""
+    ok = [{**r, "gd_obs_deg": r.get("gd_off_axis_deg", r.get("gd_deg"))} for r in rs if r["kept"]]
+    out = {"yield": f"{len(ok)}/{len(rs)}", "s_per_frame": float(np.mean([r["s_per_frame"] for r in rs]))}
+    for k in KEYS:
+        v = [r[k] for r in ok]
+        out[k] = float(np.mean(v)) if v else float("nan")
+        out[f"worst_{k}"] = float(np.max(v)) if v else float("nan")
+    marked = [r for r in ok if r.get("detected") not in (None, "ok")]
+    out["marked"] = {"symmetric": sum(r["symmetric"] for r in marked), "other": sum(not r["symmetric"] for r in marked),
+                     "missed": sum(r["symmetric"] and r.get("detected") == "ok" for r in ok)}
+    sym = [r for r in ok if "gd_about_axis_deg" in r]
+    if sym:
+        out["symmetric"] = {"n": len(sym), "gd_deg": float(np.mean([r["gd_deg"] for r in sym])),
+                            "about_axis_deg": float(np.mean([r["gd_about_axis_deg"] for r in sym])),
+                            "off_axis_deg": float(np.mean([r["gd_off_axis_deg"] for r in sym]))}
+    return out
+
+
+def _ranges(seeds: list[int]) -> str:
+    """'0-11, 40, 55' for a sorted list of seeds."""
+    out, start = [], None
+    for i, s in enumerate(seeds):
+        start = s if start is None else start
+        if i + 1 == len(seeds) or seeds[i + 1] != s + 1:
+            out.append(f"{start}-{s}" if s > start else f"{s}")
+            start = None
+    return ", ".join(out)
+
+
+def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--protocol", choices=sorted(FIRST_SEED), default="tuning")
     ap.add_argument("--clips", type=int, default=6)
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")
+    ap.add_argument("--override", type=json.loads, default={}, help='pipeline overrides, JSON: \'{"motion": '
+                    '{"backend": "tracks", "params": {"consistency_px": 2}}}\'')
     ap.add_argument("--size", type=int, default=448)
+    ap.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.02], help="depth error levels (0.02 = 2 %%)")
+    ap.add_argument("--modes", nargs="+", choices=("given", "registration"), default=["given", "registration"])
     ap.add_argument("--preset", default="egotraj")
+    ap.add_argument("--jobs", type=int, default=1, help="processes, one core each")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix="egotraj-acc-"))
+    seeds = args.seeds or list(range(FIRST_SEED[args.protocol], FIRST_SEED[args.protocol] + args.clips))
+    if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
+        raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
+    jobs = [(str(work), args.protocol, s, args.size, lv, m, args.preset, args.override) for s in seeds
+            for lv in args.levels for m in args.modes]
+    with ProcessPoolExecutor(args.jobs) as pool:
+        results = list(tqdm(pool.map(run_one, jobs), total=len(jobs), desc="extract"))
     rows: dict[tuple, list] = {}
-    for seed in range(args.clips):
-        d = work / f"clip{seed}"
-        if not (d / "ground_truth.json").exists():
-            write_clip(d, seed, TakeConfig(width=args.size, height=args.size), progress=False)
-        gt = json.loads((d / "ground_truth.json").read_text())
-        for noise in (0.0, 0.02):
-            for mode in ("given", "registration"):
-                clip = read_clip(d)
-                over = {"depth": {"backend": "oracle", "params": {"noise_level": noise, "seed": seed}}}
-                if mode == "given":
-                    clip = replace(clip, T_world_camera=np.asarray(gt["camera_poses"]))
-                    over["camera"] = {"backend": "given"}
-                t0 = time.perf_counter()
-                res = extract(clip, load_config(args.preset, over))
-                spf = (time.perf_counter() - t0) / clip.n_frames
-                if res.positions is None:
-                    rows.setdefault((noise, mode), []).append(None)
-                    continue
-                rows.setdefault((noise, mode), []).append({**errors(res, gt), "s_per_frame": spf,
-                                                           "verb": gt["verb"], "dropped": res.dropped is not None})
-    print(f"{args.clips} clips at {args.size}², preset {args.preset}, one core; mean over clips")
-    print("means over the clips that curation keeps; 'dropped' = clips curation rejects (with the reason in "
-          "failures.jsonl when building)")
-    print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>8}{'FDE cm':>8}{'GD deg':>8}{'cam deg':>9}{'cam cm':>8}"
-          f"{'s/frame':>9}{'dropped':>8}")
+    for job, r in zip(jobs, results):
+        rows.setdefault((job[4], job[5]), []).append(r)
+    label = "held out (no method choice made on these)" if args.protocol == "heldout" else "tuning seeds"
+    print(f"{args.protocol}: {len(seeds)} clips (seeds {_ranges(seeds)}, {label}) at {args.size}², preset "
+          f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, one core per run; "
+          "mean / worst clip over the clips curation keeps")
+    print("GD obs: GD with a symmetric object's turn about its axis left out (the part its shape shows)")
+    print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>12}{'FDE cm':>12}{'GD deg':>12}{'GD obs':>12}{'cam deg':>12}"
+          f"{'cam cm':>12}{'s/frame':>9}{'yield':>8}")
     out = {}
-    for (noise, mode), rs in sorted(rows.items()):
-        ok = [r for r in rs if r and not r["dropped"]]
-        mean = {k: float(np.mean([r[k] for r in ok])) for k in ok[0] if k not in ("verb", "dropped")}
-        depth = "exact" if noise == 0 else f"noisy {noise:.0%}"
-        print(f"{depth:<10}{mode:<14}{mean['ade_cm']:8.2f}{mean['fde_cm']:8.2f}{mean['gd_deg']:8.2f}"
-              f"{mean['cam_rot_deg']:9.2f}{mean['cam_trans_cm']:8.2f}{mean['s_per_frame']:9.2f}{len(rs) - len(ok):8d}")
-        out[f"{depth}/{mode}"] = {"mean": mean, "clips": rs}
+    for (level, mode), rs in sorted(rows.items()):
+        s = summarise(rs)
+        depth = "exact" if level == 0 else f"noisy {level:.0%}"
+        cells = "".join(f"{s[k]:6.2f}/{s['worst_' + k]:<5.2f}" for k in KEYS)
+        print(f"{depth:<10}{mode:<14}{cells}{s['s_per_frame']:9.2f}{s['yield']:>8}")
+        if "symmetric" in s:
+            y = s["symmetric"]
+            m = s["marked"]
+            print(f"{'':<24}symmetric objects ({y['n']}): GD {y['gd_deg']:.2f}, of it about the axis "
+                  f"{y['about_axis_deg']:.2f} (unobservable from shape), off it {y['off_axis_deg']:.2f}; "
+                  f"quality field marks {m['symmetric']} of them (misses {m['missed']}) and {m['other']} others")
+        out[f"{depth}/{mode}"] = {"summary": s, "clips": rs}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
 

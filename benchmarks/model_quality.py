@@ -3,7 +3,7 @@
 Trajectories come straight from the synthetic motions (ground truth), first frame rendered at 64², with
 grounded descriptions (``TakeConfig.directed``: "to the left", "clockwise", "towards himself" decide the
 direction). Training: 1,200 takes of every verb plus 600 drawn from the rotation verbs (flip, pour,
-rotate); test: 150 takes of every verb ("all verbs") and 150 of the rotation verbs ("rotation"), seeds
+rotate) and 400 "move" takes (whose four directions are otherwise 1 take in 50 each); test: 150 takes of every verb ("all verbs") and 150 of the rotation verbs ("rotation"), seeds
 disjoint from training. Every family trains on the same records:
 
 - Seq2Seq (the paper's appendix baseline; 6D rotation features) and USST (Tab. 4; image + initial pose, no
@@ -44,6 +44,8 @@ def _data(args):
 
     t0 = time.perf_counter()
     train = synthetic_records(args.train, seed=10) + synthetic_records(args.train // 2, seed=11, verbs=ROTATION_VERBS)
+    if args.move_extra:  # class balance: "to the left / right / forward / closer" is 1 take in 50 otherwise
+        train += synthetic_records(args.move_extra, seed=12, verbs=("move",))
     tests = {"all verbs": synthetic_records(args.test, seed=20, split="test"),
              "rotation": synthetic_records(args.test, seed=21, split="test", verbs=ROTATION_VERBS)}
     print(f"{len(train)} train / {', '.join(f'{len(v)} {k}' for k, v in tests.items())} test trajectories "
@@ -193,6 +195,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=1200, help="takes of every verb (+ half as many rotation-verb takes)")
     ap.add_argument("--test", type=int, default=150)
+    ap.add_argument("--move-extra", type=int, default=400, help="extra 'move' takes (directions) in training")
     ap.add_argument("--epochs", type=float, default=15, help="Seq2Seq / USST epochs")
     ap.add_argument("--vlm-epochs", type=float, default=4)
     ap.add_argument("--hidden", type=int, default=64, help="the tiny VLMs' width")

@@ -22,6 +22,7 @@ from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
+from egotraj_builders.stages.symmetry import rotational_symmetry
 
 from egotraj_data.errors import EgoTrajError
 from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, transform_points
@@ -63,6 +64,7 @@ class Extraction:
     dropped: curate.Drop | None = None
     timings: dict = field(default_factory=dict)  # seconds per stage
     calibration: object = None  # stages.support_plane.PlaneCalibration when the calibrate stage ran one
+    symmetry: object = None  # stages.symmetry.Symmetry of the first-frame object cloud
 
     def to_json(self) -> dict:
         """The ``egotraj extract`` output document (lists, with conventions spelled out)."""
@@ -72,6 +74,9 @@ class Extraction:
         out["times"] = [] if self.clip is None else self.clip.times.tolist()
         out["quality"] = {k: np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
                           for k, v in self.quality.items()}
+        if self.symmetry is not None:
+            out["quality"]["symmetry"] = self.symmetry.quality
+            out["quality"]["symmetry_axis"] = self.symmetry.axis.tolist()
         out.update(action=self.description, object_name=self.object_name, is_rigid=self.is_rigid,
                    seg_score=self.seg_score,
                    dropped=None if self.dropped is None else {"stage": self.dropped.stage,
@@ -165,8 +170,10 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
         depth, res.calibration = _backend(cfg, "calibrate").calibrate(clip, depth, cam, dynamic)
     with _stage(res, "motion", cfg):
         pts0, rgb0 = object_cloud(clip, depth[0], seg.mask)
+        plane = getattr(res.calibration, "plane", None)
+        res.symmetry = rotational_symmetry(pts0, None if plane is None else plane[0])
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
-                                                              pts0, rgb0))
+                                                              pts0, rgb0, res.symmetry))
         if fit.motions is not None:
             _fill_trajectory(res, fit.motions, pts0, rgb0, cam.poses, cfg.n_points)
     if fit.motions is None:

@@ -40,6 +40,8 @@ def make_record(task, res, cfg, *, jpeg_quality: int = 90) -> dict:
         "reg_rmse": np.nan_to_num(np.asarray(q.get("reg_rmse", np.zeros(T)), np.float32)),
         "track_kept": np.asarray(q.get("track_kept", np.ones(T)), np.float32),
         "seg_score": float(res.seg_score), "pipeline_version": __version__,
+        "quality": res.symmetry.quality if res.symmetry is not None else "ok",
+        "symmetry_axis": np.asarray(res.symmetry.axis if res.symmetry is not None else np.zeros(3), np.float32),
         "backends": json.dumps(cfg.backend_names(), sort_keys=True), "params_hash": cfg.params_hash(),
     }
     validate(rec, where=task.key)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from egotraj_data.schema import FIELDS, META_MEMBER, member_name, scalar_fields
+from egotraj_data.schema import FIELDS, FIELDS_BY_NAME, META_MEMBER, member_name, scalar_fields
 
 _ARRAY_FIELDS = [f for f in FIELDS if not f.is_scalar and not f.is_image and f.name != "key"]
 _IMAGE_FIELDS = [f for f in FIELDS if f.is_image]
@@ -94,6 +94,8 @@ def from_sample(sample: dict[str, Any], *, decode_images: bool = True) -> dict[s
     if isinstance(meta, (bytes, bytearray)):
         meta = json.loads(meta)
     for k, v in (meta or {}).items():
+        if v is None and k in FIELDS_BY_NAME and not FIELDS_BY_NAME[k].required:
+            continue  # an optional field the sample was written without (datasets fills it with null)
         rec[k] = _py(v)
     for f in _ARRAY_FIELDS:
         v = sample.get(member_name(f))

@@ -24,7 +24,7 @@ import numpy as np
 from egotraj_data.conventions import Frame
 from egotraj_data.errors import SchemaError
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"  # 1.1: optional quality and symmetry_axis
 META_MEMBER = "meta.json"
 KEY_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 SOURCES = ("egoexo4d", "hot3d", "synthetic")
@@ -82,6 +82,8 @@ def _f(name, dtype, shape=(), unit="", frame=Frame.NONE, desc="", required=True,
 
 
 _CAM = Frame.FIRST_CAMERA
+#: values of the ``quality`` field: what the object's shape leaves unobservable of its rotation
+QUALITIES = ("ok", "axis_symmetric", "spherical")
 FIELDS: tuple[Field, ...] = (
     # identity
     _f("key", "string", desc="unique, sortable sample id; letters, digits, '_' and '-' only (no dots)",
@@ -141,6 +143,11 @@ FIELDS: tuple[Field, ...] = (
     _f("track_kept", "float32", ("T",), desc="fraction of the initial tracked points kept per step",
        group="quality"),
     _f("seg_score", "float32", desc="segmentation confidence of the object mask", group="quality"),
+    _f("quality", "string", desc="'axis_symmetric': the object's shape is a surface of revolution about "
+       "symmetry_axis, so the rotation about it is seen only in texture, not in shape; 'spherical': about every "
+       "axis; 'ok' otherwise", required=False, group="quality", choices=QUALITIES),
+    _f("symmetry_axis", "float32", (3,), frame=_CAM, desc="unit symmetry axis of the object at the first frame "
+       "(zeros unless quality is 'axis_symmetric')", required=False, group="quality"),
     _f("pipeline_version", "string", desc="egotraj version that produced the sample", group="quality"),
     _f("backends", "string", desc="JSON object: stage name -> backend name", group="quality"),
     _f("params_hash", "string", desc="sha256 (first 16 hex) of the extraction parameters", group="quality"),
@@ -376,7 +383,7 @@ def validate(record: Mapping[str, Any], *, where: str | None = None, semantic: b
 
 
 __all__ = [
-    "FIELDS", "FIELDS_BY_NAME", "KEY_PATTERN", "META_MEMBER", "SCHEMA_VERSION", "SOURCES", "SPLITS",
+    "FIELDS", "FIELDS_BY_NAME", "KEY_PATTERN", "META_MEMBER", "QUALITIES", "SCHEMA_VERSION", "SOURCES", "SPLITS",
     "TRAJECTORY_CONFIG", "Field", "card_features_yaml", "hf_features", "hf_trajectory_features", "member_name",
     "member_names", "scalar_fields", "table", "table_json", "table_markdown", "table_yaml", "trajectory_fields",
     "validate",

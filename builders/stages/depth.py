@@ -5,6 +5,8 @@ Every backend's ``estimate(clip)`` returns (T, H, W) float32 metres, NaN where t
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 
 
@@ -29,9 +31,13 @@ class OracleDepth:
     frame depends on ``seed`` and its source frame index only.
     """
 
-    def __init__(self, *, noise_level: float = 0.0, seed: int = 0):
-        """``noise_level``: relative scale error of the monocular-like model (0 = exact); ``seed``: its seed."""
-        self.noise_level, self.seed = float(noise_level), int(seed)
+    def __init__(self, *, noise_level: float = 0.0, seed: int = 0, family: Literal["tuning", "heldout"] = "tuning"):
+        """Keep the parameters.
+
+        ``noise_level``: relative scale error of the monocular-like model (0 = exact); ``seed``: its seed;
+        ``family``: its statistics (:data:`~egotraj_builders.synthetic.noise.NOISE_FAMILIES`).
+        """
+        self.noise_level, self.seed, self.family = float(noise_level), int(seed), family
 
     def estimate(self, clip) -> np.ndarray:
         """True depth, optionally with monocular-like error."""
@@ -43,7 +49,7 @@ class OracleDepth:
             raise ValueError("depth backend 'oracle' needs the synthetic ground truth (depth/ or the sidecar)")
         if self.noise_level <= 0:
             return depth
-        noise = MonocularDepthNoise(self.noise_level, depth.shape[1:], self.seed)
+        noise = MonocularDepthNoise(self.noise_level, depth.shape[1:], self.seed, family=self.family)
         out = np.stack([noise.apply(np.nan_to_num(d, nan=0.0), int(i)) for d, i in zip(depth, clip.frames)])
         out[out <= 0] = np.nan
         return out

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from egotraj_builders.images import depth_png_bytes, jpeg_bytes, png_bytes
 from egotraj_builders.synthetic import truth
+from egotraj_builders.synthetic.heldout import SYMMETRIC
 from egotraj_builders.synthetic.io import JPEG_QUALITY, write_bytes, write_json
 from egotraj_builders.synthetic.noise import MonocularDepthNoise
 from egotraj_builders.synthetic.world import TakeConfig, sample_take
@@ -22,9 +23,13 @@ from tqdm import tqdm
 
 
 def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: float = 20.0, depth: bool = True,
-               noise_level: float = 0.0, margin_s: float = 0.1, rigid_only: bool = True,
-               progress: bool = True) -> dict:
-    """Render one clip (one action) into ``out``; returns the ground truth dict written."""
+               noise_level: float = 0.0, noise_family: str = "tuning", margin_s: float = 0.1,
+               rigid_only: bool = True, progress: bool = True) -> dict:
+    """Render one clip (one action) into ``out``; returns the ground truth dict written.
+
+    ``symmetry_axis`` in the ground truth: the object's local z (the axis of a symmetric shape) in
+    first-frame camera coordinates; ``symmetric`` whether its shape is a surface of revolution about it.
+    """
     cfg = replace(config or TakeConfig(), fps=fps, actions=1)
     if rigid_only:
         cfg = replace(cfg, towel_prob=0.0)
@@ -35,7 +40,7 @@ def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: f
     out = Path(out)
     body = take.body(act.body)
     K = take.K
-    noise = MonocularDepthNoise(noise_level, (cfg.height, cfg.width), seed) if noise_level > 0 else None
+    noise = MonocularDepthNoise(noise_level, (cfg.height, cfg.width), seed, family=noise_family) if noise_level > 0 else None
     first = None
     for j, i in enumerate(tqdm(frames, desc="render clip", disable=not progress)):
         fr = take.render_frame(int(i))
@@ -58,7 +63,12 @@ def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: f
     record.update(frames=frames.tolist(), fps=fps, verb=act.verb, verb_lemma=act.verb_lemma, text=act.text,
                   object_name=act.object_name, is_rigid=act.rigid, object_instance_id=body.instance_id,
                   hand_instance_id=hand.instance_id if hand else None, n_visible_points=len(pts),
-                  noise_level=noise_level, seed=seed,
+                  noise_level=noise_level, seed=seed, scene=cfg.scene, category=body.meta.get("category"),
+                  symmetric=body.meta.get("category") in SYMMETRIC,
+                  table_tilt_deg=float(np.degrees(np.arccos(np.clip(take.poses["table"][frames[0], 2, 2], -1, 1)))),
+                  base_above_table_m=float((np.linalg.inv(take.poses["table"][frames[0]])
+                                            @ take.poses[act.body][frames[0]])[2, 3]),
+                  symmetry_axis=(take.camera[frames[0], :3, :3].T @ take.poses[act.body][frames[0], :3, 2]).tolist(),
                   T_world_camera=take.camera[frames].tolist(), T_world_object=take.poses[act.body][frames].tolist())
     write_json(out / "ground_truth.json", record)
     return record

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from egotraj_builders.synthetic import heldout as ho
 from egotraj_builders.synthetic import motion as mo
 from egotraj_builders.synthetic.render import Body, Frame, Renderer, Texture
 from egotraj_builders.synthetic.shapes import CATEGORIES, RIGID_CATEGORIES, _box, _cyl, build_mesh, towel_mesh
@@ -83,6 +84,10 @@ class TakeConfig:
     # the verbs an action is drawn from, where the object's category allows one of them (None: all its verbs);
     # model benchmarks use it to weight the motions whose rotation matters
     verbs: tuple[str, ...] | None = None
+    # scene family: "tuning" (what every method choice was made on) or "heldout" (another room, clutter and
+    # object mix, tilted tables, objects on risers, symmetric objects turned about their axis: see
+    # synthetic/heldout.py); held-out scenes are for reporting only
+    scene: str = "tuning"
 
 
 @dataclass
@@ -170,15 +175,18 @@ def _pose_on_table(xy: np.ndarray, yaw: float) -> np.ndarray:
 class _Scene:
     """Bodies being placed on the table: ids, initial poses and free table space (one RNG, in call order)."""
 
-    def __init__(self, rng: np.random.Generator):
-        self.rng = rng
-        self.bodies = _static_bodies(rng)
+    def __init__(self, rng: np.random.Generator, family: str = "tuning"):
+        self.rng, self.heldout = rng, family == "heldout"
+        self.bodies = ho.static_bodies(rng) if self.heldout else _static_bodies(rng)
         self.next_id = 10
         self.occupied: list[tuple[np.ndarray, float]] = []
         self.init: dict[str, np.ndarray] = {b.name: np.eye(4) for b in self.bodies}
 
-    def add(self, category: str, object_name: str | None = None) -> Body:
-        """A new object of ``category`` at a free place on the table, at a random yaw."""
+    def add(self, category: str, object_name: str | None = None, *, liftable: bool = False) -> Body:
+        """A new object of ``category`` at a free place on the table, at a random yaw.
+
+        ``liftable``: in a held-out scene, the object may rest on a riser (:func:`heldout.riser`).
+        """
         rng = self.rng
         mesh, size = build_mesh(category, rng)
         cat = CATEGORIES.get(category)
@@ -192,6 +200,11 @@ class _Scene:
         self.bodies.append(b)
         xy = _place(rng, self.occupied, 0.5 * max(size[0], size[1]))
         self.init[name] = _pose_on_table(xy, rng.uniform(-np.pi, np.pi))
+        lifted = ho.riser(rng, xy, size) if liftable and self.heldout else None
+        if lifted is not None:
+            self.bodies.append(lifted[0])
+            self.init[lifted[0].name] = np.eye(4)
+            self.init[name][2, 3] = lifted[1]
         return b
 
     def add_lid(self, pot: Body) -> Body:
@@ -218,9 +231,13 @@ class _Scene:
 def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool = True) -> Take:
     """Sample a take (scene, motions, descriptions) deterministically from ``seed``."""
     cfg = config or TakeConfig()
-    rng = np.random.default_rng(seed)
-    scene = _Scene(rng)
-    manip: list[Body] = [scene.add(rng.choice(RIGID_CATEGORIES)) for _ in range(max(1, cfg.actions))]
+    if cfg.scene not in ho.SCENES:
+        raise ValueError(f"TakeConfig.scene must be one of {ho.SCENES}, got {cfg.scene!r}")
+    held = cfg.scene == "heldout"
+    rng = np.random.default_rng([seed, 0x5CE7E] if held else seed)  # held-out scenes draw from their own stream
+    scene = _Scene(rng, cfg.scene)
+    manip: list[Body] = [scene.add(ho.category(rng) if held else rng.choice(RIGID_CATEGORIES), liftable=k == 0)
+                         for k in range(max(1, cfg.actions))]
     for _ in range(int(rng.integers(cfg.distractors[0], cfg.distractors[1] + 1))):
         same = rng.random() < 0.5  # similar objects are where segmentation fails
         scene.add(manip[0].meta["category"] if same else rng.choice(RIGID_CATEGORIES))
@@ -242,7 +259,11 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
         ts = 2.5 + cfg.spacing_s * k + rng.uniform(-0.2, 0.2)
         dur = rng.uniform(1.2, 2.0)
         start = ts - dur / 2 + rng.uniform(-0.3, 0.3)
+        before = dict(state)
         b, verb = _choose_action(rng, k, towel, lid, manip, state, cfg.verbs)
+        if held and b.rigid and cfg.verbs is None and before.get(b.name) == "table":
+            verb = ho.prefer_rotate(rng, b.meta["category"], verb, CATEGORIES[b.meta["category"]].verbs)
+            state[b.name] = mo.NEXT_STATE.get(verb, before[b.name])
         phrase, direction = _direction(np.random.default_rng([seed, 7, k]), verb) if cfg.directed else (None, None)
         _animate(rng, b, verb, times, start, dur, poses, fold, hand, direction)
         template, lemma = TEMPLATES[verb][int(rng.integers(len(TEMPLATES[verb])))]
@@ -252,6 +273,8 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
         text = template.format(o=b.meta["object_name"], side=side)
         actions.append(Action(verb, b.name, b.meta["object_name"], b.rigid, float(start), float(start + dur),
                               float(ts), text, lemma))
+    if held:
+        ho.tilt(rng, poses)
     return Take(cfg, seed, scene.bodies, poses, camera, actions, fold, duration, head)
 
 

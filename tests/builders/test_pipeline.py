@@ -133,3 +133,21 @@ def test_a_failing_stage_is_named(clip_dir):
     with pytest.raises(StageError, match=r"^camera \(given\): .*needs camera poses") as e:
         extract(read_clip(clip_dir), load_config("egotraj", {"camera": "given"}))
     assert e.value.stage == "camera (given)"
+
+
+def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_tracks(tmp_path):
+    """A cylinder rotated about its own axis (tuning seed 40): the shape cannot show the turn."""
+    gt = write_clip(tmp_path, seed=40, config=CFG, progress=False)
+    assert gt["verb"] == "rotate" and gt["category"] == "cylinder" and gt["symmetric"]
+    clip = replace(read_clip(tmp_path), T_world_camera=np.asarray(gt["camera_poses"]))
+    about = {}
+    for twist in ("refinement", "reprojection"):
+        res = extract(clip, load_config("egotraj", {"camera": "given", "motion": {
+            "backend": "tracks", "params": {"symmetric_twist": twist}}}))
+        assert res.symmetry.quality == "axis_symmetric"
+        axis = np.asarray(gt["symmetry_axis"]) / np.linalg.norm(gt["symmetry_axis"])
+        assert np.degrees(np.arccos(abs(res.symmetry.axis @ axis))) < 5
+        R_est, R_gt = G.rotvec_to_matrix(res.rotvecs), G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))
+        err = G.geodesic_angle(R_est, R_gt)
+        about[twist] = np.degrees(err[-1])
+    assert about["reprojection"] < about["refinement"] - 5, about

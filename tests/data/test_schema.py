@@ -98,7 +98,7 @@ def test_features_encode_a_record(record_factory):
     """A record's members, as the shard writer stores them, fit the declared Features."""
     rec = record_factory()
     feats = schema.hf_features()
-    row = {"__key__": rec["key"], "meta.json": {f.name: rec[f.name] for f in schema.scalar_fields()}}
+    row = {"__key__": rec["key"], "meta.json": {f.name: rec.get(f.name) for f in schema.scalar_fields()}}
     for f in schema.FIELDS:
         if not f.is_scalar and not f.is_image and f.name in rec:
             row[schema.member_name(f)] = rec[f.name]
@@ -126,3 +126,13 @@ def test_table_formats():
 )
 def test_normalize_description(text, expected):
     assert normalize_description(text) == expected
+
+
+def test_quality_marks_symmetric_objects_and_is_optional(record_factory):
+    schema.validate(record_factory())  # samples written before the field stay valid
+    schema.validate(record_factory(quality="axis_symmetric", symmetry_axis=np.array([0, -0.6, -0.8], np.float32)))
+    with pytest.raises(SchemaError, match="quality"):
+        schema.validate(record_factory(quality="round"))
+    with pytest.raises(SchemaError, match="symmetry_axis"):
+        schema.validate(record_factory(quality="axis_symmetric", symmetry_axis=np.zeros(2, np.float32)))
+    assert schema.FIELDS_BY_NAME["quality"].choices == schema.QUALITIES

@@ -1,0 +1,151 @@
+"""Rotational symmetry of the object, from its first-frame point cloud (this project's addition).
+
+A can, a bottle or a bowl is a surface of revolution: a turn about its axis leaves the shape unchanged, so
+that part of its rotation can only come from texture, and a dataset should say so rather than present it
+as measured. :func:`rotational_symmetry` tests, for candidate axes (the support plane's normal, axes tilted
+from it by up to 30 degrees, the cloud's principal axes),
+whether every surface normal's line meets the axis (:func:`normal_lines`) over a wide enough arc. A sphere
+passes about every axis.
+
+Frames: points and axes in first-frame camera coordinates (OpenCV axes, metres).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from egotraj_data.schema import QUALITIES
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """The test's verdict.
+
+    ``quality`` (a :data:`~egotraj_data.schema.QUALITIES` value), the axis (unit, or zeros), its residual, and
+    a point on the axis (a sphere's centre; metres).
+    """
+
+    quality: str
+    axis: np.ndarray
+    residual: float
+    point: np.ndarray | None = None
+
+    def __post_init__(self):
+        """Refuse a quality the schema does not know."""
+        if self.quality not in QUALITIES:
+            raise ValueError(f"symmetry quality must be one of {QUALITIES}, got {self.quality!r}")
+
+
+def _basis(a: np.ndarray) -> np.ndarray:
+    """(2, 3) orthonormal vectors spanning the plane normal to unit ``a``."""
+    t = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
+    u = np.cross(a, t)
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(a, u)])
+
+
+def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray,
+                 max_outside: float = 0.05) -> tuple[float, float, np.ndarray]:
+    """How nearly the surface normals' lines all meet one line along unit ``axis``.
+
+    On a surface of revolution every normal lies in a plane through the axis, so its line meets the axis;
+    on a box's side face the normal lines are parallel and no line meets them all. Normals parallel to the
+    axis (a can's lid) hold in any case and are left out. With ``w = n × a`` (unit), the distance of the
+    normal line through ``p`` to the axis through ``c`` is ``(p - c)·w``: linear in ``c``, fitted by
+    iteratively reweighted least squares. The points left out must be a cap on the axis: no more than
+    ``max_outside`` of all points may lie farther from it than 1.25 times the side's 95th percentile radius
+    (a spoon's bowl is nearly round; its flat handle is no lid). Returns (median distance / median radius,
+    the arc in degrees the points cover about the axis, the point of the axis nearest the points' mean);
+    ``inf`` when fewer than 30 points are usable or the cap test fails.
+    """
+    w = np.cross(normals, axis)
+    nw = np.linalg.norm(w, axis=1)
+    side = nw > 0.5
+    if side.sum() < 30:
+        return float("inf"), 0.0, points.mean(0)
+    ws, ps = w[side] / nw[side, None], points[side]
+    B = _basis(axis)
+    c0 = ps.mean(0)
+    A, b = ws @ B.T, np.einsum("ij,ij->i", ws, ps - c0)
+    wt = np.ones(len(b))
+    for _ in range(4):
+        x, *_ = np.linalg.lstsq(A * wt[:, None], b * wt, rcond=None)
+        r = A @ x - b
+        wt = 1.0 / np.maximum(1.0, np.abs(r) / (1.5 * np.median(np.abs(r)) + 1e-12))
+    uv = (ps - c0) @ B.T - x
+    rad = np.linalg.norm(uv, axis=1)
+    ang = np.sort(np.arctan2(uv[:, 1], uv[:, 0]))
+    gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+    arc = float(np.degrees(2 * np.pi - gaps.max()))
+    centre = c0 + x @ B
+    rad_all = np.linalg.norm(((points - centre) @ B.T), axis=1)
+    outside = (~side & (rad_all > 1.25 * np.quantile(rad, 0.95))).mean()
+    if outside > max_outside:
+        return float("inf"), arc, centre
+    return float(np.median(np.abs(r)) / max(np.median(rad), 1e-9)), arc, centre
+
+
+def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | None) -> list[np.ndarray]:
+    """Candidate axes, the points' principal axes last.
+
+    The principal directions of the surface normals (a can's side normals are orthogonal to its axis, its
+    lid's along it), the plane normal and axes around it (10, 20, 30 degrees, 8 azimuths), and the principal
+    axes of the points.
+    """
+    out = list(np.linalg.eigh(normals.T @ normals)[1].T)
+    if normal is not None:
+        n = np.asarray(normal, float) / np.linalg.norm(normal)
+        B = _basis(n)
+        out.append(n)
+        for tilt in np.radians([10, 20, 30]):
+            for az in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                out.append(np.cos(tilt) * n + np.sin(tilt) * (np.cos(az) * B[0] + np.sin(az) * B[1]))
+    _, _, vt = np.linalg.svd(points - points.mean(0), full_matrices=False)
+    return out + list(vt)
+
+
+def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.07,
+                        min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
+                        min_points: int = 100) -> Symmetry:
+    """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
+
+    ``normal``: the support plane's normal (first-frame camera coordinates), the likely axis of an object
+    standing on it. Surface normals are estimated from at most ``normal_nn`` points within ``normal_radius``
+    (m). An axis passes when the normals' lines meet it to within ``max_residual`` of the radius
+    (:func:`normal_lines`) over an arc of at least ``min_arc_deg``. ``spherical`` when all three principal
+    axes pass (the point is then the centre, where the three axes come nearest).
+    """
+    import open3d as o3d
+
+    pts = np.asarray(points, float)
+    pts = pts[np.isfinite(pts).all(1)]
+    if len(pts) < min_points:
+        return Symmetry("ok", np.zeros(3), float("inf"))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=normal_nn))
+    nrm = np.asarray(pc.normals)
+    cands = _candidates(pts, nrm, normal)
+
+    def passes(a):
+        res, arc, c = normal_lines(pts, nrm, a / np.linalg.norm(a))
+        return res < max_residual and arc >= min_arc_deg, res, c
+
+    tests = [passes(a) for a in cands]
+    if all(ok for ok, _, _ in tests[-3:]):
+        centre = _nearest_point([t[2] for t in tests[-3:]], cands[-3:])
+        return Symmetry("spherical", np.zeros(3), max(t[1] for t in tests[-3:]), centre)
+    good = [(t[1], i) for i, t in enumerate(tests) if t[0]]
+    if not good:
+        return Symmetry("ok", np.zeros(3), min(t[1] for t in tests))
+    r, i = min(good)
+    a = cands[i] / np.linalg.norm(cands[i])
+    return Symmetry("axis_symmetric", a if a[1] <= 0 else -a, float(r), tests[i][2])  # axis up in the image
+
+
+def _nearest_point(points: list[np.ndarray], dirs: list[np.ndarray]) -> np.ndarray:
+    """The point nearest (least squares) to the lines through ``points`` along unit ``dirs``."""
+    A = sum(np.eye(3) - np.outer(d, d) for d in dirs)
+    b = sum((np.eye(3) - np.outer(d, d)) @ p for p, d in zip(points, dirs))
+    return np.linalg.solve(A, b)

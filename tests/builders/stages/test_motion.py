@@ -1,0 +1,103 @@
+"""The per-step consistency test between the 2D tracks and the refinement against the first frame."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d")
+
+from egotraj_builders.stages.motion import MotionInputs, TrackedMotion, reprojection_px
+from egotraj_builders.stages.track import Tracks
+from scipy.spatial.transform import Rotation
+
+from egotraj_data.geometry import se3, transform_points
+
+K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+
+
+def _turn(deg: float, centre: np.ndarray) -> np.ndarray:
+    """A turn by ``deg`` about the camera's y axis through ``centre`` (a can standing upright, seen level)."""
+    R = Rotation.from_euler("y", deg, degrees=True).as_matrix()
+    return se3(R, centre - R @ centre)
+
+
+def _scene(T: int = 6, step_deg: float = 8.0):
+    rng = np.random.default_rng(0)
+    centre = np.array([0.0, 0.0, 0.5])
+    a = rng.uniform(-1.2, 1.2, 200)
+    X0 = centre + np.stack([0.04 * np.sin(a), rng.uniform(-0.05, 0.05, 200), -0.04 * np.cos(a)], 1)
+    truth = np.stack([_turn(step_deg * t, centre) for t in range(T)])
+    uv = np.stack([(transform_points(M, X0) @ K.T)[:, :2] / (transform_points(M, X0) @ K.T)[:, 2:] for M in truth])
+    xyz = np.stack([transform_points(M, X0) for M in truth])
+    tracks = Tracks(uv=uv, visible=np.ones((T, 200), bool), xyz=xyz)
+    x = MotionInputs(mask=None, depth=np.ones((T, 240, 320)), tracks=tracks, poses=np.tile(np.eye(4), (T, 1, 1)),
+                     dynamic=None, points=X0, colors=np.full((200, 3), 0.5))
+    return SimpleNamespace(K=K), x, xyz, truth
+
+
+def test_a_refinement_that_slides_about_the_axis_is_refused():
+    clip, x, xyz, truth = _scene()
+    ok = np.ones(xyz.shape[:2], bool)
+
+    def slid(self, clip, x, source, init, t):  # colored ICP's pull back towards the first frame's turn
+        return truth[t] @ np.linalg.inv(_turn(8.0 * t, np.array([0, 0, 0.5]))), 0.95, 0.001
+
+    for px, want in ((None, "slid"), (2.0, "tracks")):
+        m = TrackedMotion(consistency_px=px)
+        m._refine = slid.__get__(m)
+        M, q = m.fit_steps(clip, x, xyz, ok, source=None)
+        angle = np.degrees(Rotation.from_matrix(M[-1, :3, :3] @ truth[-1, :3, :3].T).magnitude())
+        if want == "slid":
+            assert angle > 15 and q["inconsistent"].sum() == 0 and q["reproj_px"][-1] > 5
+        else:
+            assert angle < 0.1 and q["inconsistent"][1:].all() and q["reproj_px"][-1] < 0.1
+
+
+def test_a_refinement_that_agrees_with_the_tracks_is_kept():
+    clip, x, xyz, truth = _scene()
+    ok = np.ones(xyz.shape[:2], bool)
+    nudge = _turn(0.2, np.array([0, 0, 0.5]))  # a small correction the tracks do not contradict
+
+    m = TrackedMotion(consistency_px=2.0)
+    m._refine = (lambda self, clip, x, source, init, t: (nudge @ truth[t], 0.95, 0.001)).__get__(m)
+    M, q = m.fit_steps(clip, x, xyz, ok, source=None)
+    assert q["inconsistent"].sum() == 0 and q["refined"].all()
+    np.testing.assert_allclose(M[-1], nudge @ truth[-1], atol=1e-9)
+    assert np.isnan(reprojection_px(np.eye(4), xyz[0], x.tracks.uv[1], np.zeros(200, bool), K, np.eye(4)))
+
+
+def test_keep_twist_takes_the_turn_about_the_axis_from_the_tracks():
+    from egotraj_builders.stages.motion import keep_twist
+    from egotraj_builders.stages.symmetry import Symmetry
+
+    c = np.array([0.02, -0.01, 0.5])
+    axis = np.array([0.0, -0.8, -0.6])  # a can's axis, tilted towards the camera
+    twist = se3(Rotation.from_rotvec(np.radians(40) * axis).as_matrix(), np.zeros(3))
+    twist[:3, 3] = c - twist[:3, :3] @ c
+    init = twist  # the tracks saw a 40 degree turn about the axis
+    swing = se3(Rotation.from_rotvec(np.radians(1.5) * np.array([1.0, 0, 0])).as_matrix(), np.zeros(3))
+    swing[:3, 3] = c - swing[:3, :3] @ c + [0.003, 0, 0]  # and a 1.5 degree tilt plus 3 mm the shape fixes
+    refined = swing @ np.linalg.inv(twist) @ init  # colored ICP undid the turn (its geometry cannot see it)
+    out = keep_twist(refined, init, Symmetry("axis_symmetric", axis, 0.01, c))
+    np.testing.assert_allclose(out, swing @ init, atol=1e-9)
+    # a sphere: the refinement's displacement of the centre only, the rotation all from the tracks
+    out = keep_twist(refined, init, Symmetry("spherical", np.zeros(3), 0.01, c))
+    np.testing.assert_allclose(out[:3, :3], init[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(out[:3, :3] @ c + out[:3, 3], refined[:3, :3] @ c + refined[:3, 3], atol=1e-9)
+
+
+def test_twist_by_reprojection_recovers_a_turn_the_shape_cannot_show():
+    from egotraj_builders.stages.motion import twist_by_reprojection
+    from egotraj_builders.stages.symmetry import Symmetry
+
+    clip, x, xyz, truth = _scene(T=6, step_deg=8.0)
+    sym = Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.01, np.array([0.0, 0.0, 0.5]))
+    sel = np.ones(200, bool)
+    for t in (1, 5):  # the refinement left the can unturned; the tracks say 8 and 40 degrees
+        out = twist_by_reprojection(np.eye(4), xyz[0], x.tracks.uv[t], sel, K, np.eye(4), sym)
+        np.testing.assert_allclose(out, truth[t], atol=1e-5)
+    # without enough tracks, or when the turn explains nothing, the pose is left as it is
+    assert np.array_equal(twist_by_reprojection(np.eye(4), xyz[0], x.tracks.uv[5], sel & (np.arange(200) < 5), K,
+                                                np.eye(4), sym), np.eye(4))
+    assert np.allclose(twist_by_reprojection(truth[5], xyz[0], x.tracks.uv[5], sel, K, np.eye(4), sym), truth[5])

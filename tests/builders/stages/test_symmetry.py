@@ -1,0 +1,92 @@
+"""Rotational symmetry from a first-frame cloud: cans and bowls pass about their axis, boxes do not."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d")
+
+from egotraj_builders.stages.symmetry import Symmetry, normal_lines, rotational_symmetry
+
+
+def _visible(points: np.ndarray, normals: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """Points of a closed surface that face ``eye`` (a camera at ``eye``)."""
+    return points[np.einsum("ij,ij->i", normals, eye - points) > 0]
+
+
+def _cylinder(r=0.035, h=0.1, n=4000, rng=None):
+    rng = rng or np.random.default_rng(0)
+    a, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(0, h, n)
+    side = np.stack([r * np.cos(a), r * np.sin(a), z], 1)
+    rr, b = r * np.sqrt(rng.random(n // 2)), rng.uniform(0, 2 * np.pi, n // 2)
+    top = np.stack([rr * np.cos(b), rr * np.sin(b), np.full(n // 2, h)], 1)
+    nrm = np.concatenate([side * [1, 1, 0] / r, np.tile([0, 0, 1.0], (n // 2, 1))])
+    return np.concatenate([side, top]), nrm
+
+
+def _box(w=0.08, d=0.06, h=0.1, n=6000, rng=None):
+    rng = rng or np.random.default_rng(0)
+    p = rng.uniform([-w / 2, -d / 2, 0], [w / 2, d / 2, h], (n, 3))
+    face = rng.integers(0, 5, n)
+    nrm = np.zeros((n, 3))
+    for f, (ax, val, s) in enumerate([(0, -w / 2, -1), (0, w / 2, 1), (1, -d / 2, -1), (1, d / 2, 1), (2, h, 1)]):
+        p[face == f, ax] = val
+        nrm[face == f, ax] = s
+    return p, nrm
+
+
+def _view(points, normals, R, t):
+    """Into a camera looking at the object from above and in front (OpenCV axes)."""
+    return points @ R.T + t, normals @ R.T
+
+
+def _camera(tilt_deg=50.0):
+    a = np.radians(tilt_deg)  # the camera looks down at the table by `a`
+    R = np.array([[1, 0, 0], [0, -np.sin(a), -np.cos(a)], [0, np.cos(a), -np.sin(a)]])
+    return R, np.array([0.0, 0.02, 0.45])
+
+
+def test_a_can_seen_from_above_is_axis_symmetric_about_its_axis():
+    R, t = _camera()
+    eye = -R.T @ t  # camera centre in object coordinates
+    p, n = _cylinder()
+    keep = np.einsum("ij,ij->i", n, eye - p) > 0
+    pts, _ = _view(p[keep], n[keep], R, t)
+    pts += np.random.default_rng(1).normal(0, 3e-4, pts.shape)
+    s = rotational_symmetry(pts, normal=R @ [0, 0, 1.0])
+    assert s.quality == "axis_symmetric"
+    assert np.degrees(np.arccos(abs(s.axis @ (R @ [0, 0, 1.0])))) < 3
+    # also found without the plane's normal (from the normals the side's points share)
+    assert rotational_symmetry(pts).quality == "axis_symmetric"
+
+
+def test_a_box_is_not_symmetric():
+    R, t = _camera()
+    eye = -R.T @ t
+    p, n = _box()
+    keep = np.einsum("ij,ij->i", n, eye - p) > 0
+    pts, _ = _view(p[keep], n[keep], R, t)
+    assert rotational_symmetry(pts, normal=R @ [0, 0, 1.0]).quality == "ok"
+
+
+def test_a_sphere_is_spherical_and_tiny_clouds_are_not_judged():
+    rng = np.random.default_rng(2)
+    d = rng.normal(size=(6000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pts = d * 0.04 + [0, 0, 0.45]
+    pts = pts[d[:, 2] < 0]  # the half facing the camera at the origin
+    s = rotational_symmetry(pts)
+    assert s.quality == "spherical"
+    np.testing.assert_allclose(s.point, [0, 0, 0.45], atol=2e-3)
+    assert rotational_symmetry(pts[:50]).quality == "ok"
+    with pytest.raises(ValueError, match="must be one of"):
+        Symmetry("unknown", np.zeros(3), 0.0)
+
+
+def test_normal_lines_meet_a_cylinders_axis_not_a_boxs():
+    p, n = _cylinder()
+    res, arc, centre = normal_lines(p, n, np.array([0, 0, 1.0]))
+    assert res < 1e-6 and arc > 350
+    np.testing.assert_allclose(centre[:2], 0, atol=1e-9)  # on the axis
+    p, n = _box()
+    res, _, _ = normal_lines(p, n, np.array([0, 0, 1.0]))
+    assert res > 0.2
