@@ -137,7 +137,7 @@ def test_a_failing_stage_is_named(clip_dir):
 
 def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_tracks(tmp_path):
     """A cylinder rotated about its own axis (tuning seed 40): the shape cannot show the turn."""
-    gt = write_clip(tmp_path, seed=40, config=CFG, progress=False)
+    gt = write_clip(tmp_path, seed=40, config=TakeConfig(width=160, height=160), fps=10.0, progress=False)
     assert gt["verb"] == "rotate" and gt["category"] == "cylinder" and gt["symmetric"]
     clip = replace(read_clip(tmp_path), T_world_camera=np.asarray(gt["camera_poses"]))
     about = {}
