@@ -72,7 +72,7 @@ def errors(res, gt) -> dict:
     cp = np.asarray(gt["camera_poses"])
     ct = np.linalg.norm(res.camera_poses[:, :3, 3] - cp[:, :3, 3], axis=1)
     cr = G.geodesic_angle(res.camera_poses[:, :3, :3], cp[:, :3, :3])
-    out = {"ade_cm": 100 * d.mean(), "fde_cm": 100 * d[-1], "gd_deg": np.degrees(gd.mean()),
+    out = {"ade_cm": 100 * d.mean(), "fde_cm": 100 * d[-1], "first_cm": 100 * d[0], "gd_deg": np.degrees(gd.mean()),
            "cam_rot_deg": np.degrees(cr.mean()), "cam_trans_cm": 100 * ct.mean()}
     if gt.get("symmetric"):
         out["gd_about_axis_deg"], out["gd_off_axis_deg"] = twist_swing_deg(R_est, R_gt, np.asarray(gt["symmetry_axis"]))

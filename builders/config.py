@@ -64,6 +64,10 @@ class PipelineConfig:
         dynamic_dilate_px: dilation (pixels) of the tracked object's hull when it is masked out of the
             camera registration and the depth calibration (what moves is not the scene).
         n_points: points in the stored first-frame object cloud (``points``, (N, 6)).
+        flying_rel, flying_window: the first-frame object cloud leaves out the flying pixels that estimated
+            depth smears along the silhouette, between the object and what is behind it: mask pixels whose
+            depth is more than ``flying_rel`` (relative) off the median of the mask's depth in the
+            ``flying_window`` x ``flying_window`` pixels around them. ``flying_rel: 0`` keeps every pixel.
     """
 
     describe: StageConfig = StageConfig("given")
@@ -78,6 +82,8 @@ class PipelineConfig:
     curate: CurationConfig = CurationConfig()
     dynamic_dilate_px: int = 12
     n_points: int = 8192
+    flying_rel: float = 0.1
+    flying_window: int = 5
 
     def stages(self) -> dict[str, StageConfig]:
         """Stage name -> its config, in run order."""
@@ -87,9 +93,10 @@ class PipelineConfig:
         """Check every stage's backend and parameters (``BackendNotFoundError`` / ``TypeError``); return self."""
         for stage, sc in self.stages().items():
             REGISTRIES[stage].check_params(sc.backend, sc.params)
-        if self.n_points < 1 or self.dynamic_dilate_px < 0:
-            raise ValueError(f"{where}: n_points must be >= 1 and dynamic_dilate_px >= 0, got "
-                             f"{self.n_points} and {self.dynamic_dilate_px}")
+        if self.n_points < 1 or self.flying_window < 1 or self.dynamic_dilate_px < 0 or self.flying_rel < 0:
+            raise ValueError(f"{where}: n_points and flying_window must be >= 1, dynamic_dilate_px and flying_rel "
+                             f">= 0, got {self.n_points}, {self.flying_window}, {self.dynamic_dilate_px} and "
+                             f"{self.flying_rel}")
         return self
 
     def params_hash(self) -> str:
@@ -148,8 +155,9 @@ def apply_overrides(cfg: PipelineConfig, overrides: dict, where: str = "override
         elif key == "curate":
             changes[key] = _curation(where, val, cfg.curate)
         elif key in _OPTIONS:
-            if not check_value(val, int):
-                raise ValueError(f"{where}: '{key}' must be an int, got {type(val).__name__} {val!r:.40}")
+            tp = typing.get_type_hints(PipelineConfig)[key]
+            if not check_value(val, tp):
+                raise ValueError(f"{where}: '{key}' must be {tp.__name__}, got {type(val).__name__} {val!r:.40}")
             changes[key] = val
         else:
             raise ValueError(f"{where}: unknown key '{key}'; stages: {', '.join(REGISTRIES)}; "

@@ -20,6 +20,7 @@ from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
+from egotraj_builders.stages.clouds import off_surface
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.symmetry import rotational_symmetry
@@ -130,10 +131,17 @@ def localize(clip: Clip, cfg: PipelineConfig, res: Extraction | None = None) -> 
     return clip, res
 
 
-def object_cloud(clip: Clip, depth0: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 3) first-frame object points (metres) and their RGB in [0, 1], from depth inside the mask."""
+def object_cloud(clip: Clip, depth0: np.ndarray, mask: np.ndarray, *, flying_rel: float = 0.0,
+                 flying_window: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) first-frame object points (metres, first-frame camera) and their RGB in [0, 1], in pixel order.
+
+    From depth inside the mask; with ``flying_rel > 0`` less the flying pixels
+    (:func:`~egotraj_builders.stages.clouds.off_surface`, see ``PipelineConfig.flying_rel``).
+    """
     pts, valid = backproject_depth(depth0, clip.K)
     sel = valid & mask
+    if flying_rel > 0:
+        sel &= ~off_surface(depth0, mask, window=flying_window, rel=flying_rel)
     return pts[sel], clip.rgb[0][sel].astype(np.float64) / 255.0
 
 
@@ -169,7 +177,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "calibrate", cfg):
         depth, res.calibration = _backend(cfg, "calibrate").calibrate(clip, depth, cam, dynamic)
     with _stage(res, "motion", cfg):
-        pts0, rgb0 = object_cloud(clip, depth[0], seg.mask)
+        pts0, rgb0 = object_cloud(clip, depth[0], seg.mask, flying_rel=cfg.flying_rel,
+                                  flying_window=cfg.flying_window)
         plane = getattr(res.calibration, "plane", None)
         res.symmetry = rotational_symmetry(pts0, None if plane is None else plane[0])
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,

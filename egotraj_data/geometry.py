@@ -181,6 +181,16 @@ def se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return T
 
 
+def rotation_about(R: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) rigid transforms that rotate by ``R`` (..., 3, 3) about ``point`` (..., 3), which stays put.
+
+    ``x -> R (x - point) + point``, in whatever frame ``point`` is given (metres).
+    """
+    R = _check_last(R, (3, 3), "R")
+    point = _check_last(point, (3,), "point")
+    return se3(R, point - np.einsum("...ij,...j->...i", R, point))
+
+
 def se3_inverse(T: np.ndarray) -> np.ndarray:
     """Inverse of rigid transforms (..., 4, 4): ``[Rᵀ, -Rᵀ t]``, exact for rigid motions."""
     T = _check_last(T, (4, 4), "T")

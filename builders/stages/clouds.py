@@ -41,3 +41,28 @@ def make_cloud(points: np.ndarray, colors: np.ndarray | None = None, *, voxel: f
     if normal_radius:
         pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=30))
     return pc
+
+
+
+def off_surface(depth: np.ndarray, mask: np.ndarray, *, window: int = 5, rel: float = 0.1) -> np.ndarray:
+    """(H, W) bool: mask pixels whose depth is off the surface their mask neighbours agree on.
+
+    Flying pixels: estimated depth smears silhouette pixels between the object and what is behind it. A
+    pixel is off when its depth (metres, NaN = none) differs from the median of the mask's pixels in the
+    ``window`` x ``window`` square around it by more than ``rel`` times that median. A surface seen at a
+    grazing angle changes depth by far less than that between neighbours, so it is kept.
+    """
+    from egotraj_builders.stages.track import median_depth
+
+    out = np.zeros(mask.shape, bool)
+    if not mask.any():
+        return out
+    ys, xs = np.nonzero(mask)
+    r, (H, W) = window // 2, mask.shape
+    y1, y2, x1, x2 = max(0, ys.min() - r), min(H, ys.max() + r + 1), max(0, xs.min() - r), min(W, xs.max() + r + 1)
+    m = mask[y1:y2, x1:x2]  # the mask's box and the window's reach: all the windows see
+    d = np.where(m, depth[y1:y2, x1:x2], np.nan).astype(np.float32)
+    med = median_depth(d, window, min_valid=1)
+    with np.errstate(invalid="ignore"):
+        out[y1:y2, x1:x2] = m & np.isfinite(d) & ~(np.abs(d - med) <= rel * med)
+    return out

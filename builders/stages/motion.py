@@ -11,12 +11,21 @@ object centroid) and rotations ``R_M(t)``, all in first-frame camera coordinates
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Literal
 
 import numpy as np
 from egotraj_builders.stages.clouds import make_cloud
 from egotraj_builders.stages.rotation import refine_against_first, robust_kabsch
 from egotraj_builders.stages.track import Tracks, median_depth, sample_depth, sample_depth_robust
+from egotraj_builders.stages.twist import (
+    grey_frame,
+    keep_twist,
+    reprojection_px,
+    revolved_surface,
+    twist_by_photometry,
+    twist_by_reprojection,
+)
 
 from egotraj_data.geometry import backproject_depth, backproject_pixels, se3_inverse, transform_points
 
@@ -76,92 +85,6 @@ def lift_tracks(tracks: Tracks, depth: np.ndarray, K: np.ndarray, poses: np.ndar
         xyz[t] = transform_points(poses[t], cam)
     ok = tracks.visible & np.isfinite(xyz).all(-1)
     return xyz, ok
-
-
-def reprojection_px(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray,
-                    pose_t: np.ndarray) -> float:
-    """Median distance (pixels) between the tracks and the first-frame points moved by ``M``.
-
-    ``X0`` (N, 3) first-frame points, ``uv`` (N, 2) their tracks at t, seen from ``pose_t``
-    (``T_first_from_t``), over ``sel``; NaN when fewer than 3 points are selected.
-    """
-    if sel.sum() < 3:
-        return float("nan")
-    return float(np.nanmedian(_track_errors(np.linalg.inv(pose_t) @ M, X0[sel], uv[sel], K)))
-
-
-def _track_errors(G: np.ndarray, X: np.ndarray, uv: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(N,) pixel distances between ``uv`` and the points ``X`` moved into the camera by ``G`` and projected."""
-    cam = transform_points(G, X)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = cam[:, :2] / cam[:, 2:] * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
-    return np.linalg.norm(q - uv, axis=1)
-
-
-def keep_twist(refined: np.ndarray, init: np.ndarray, symmetry) -> np.ndarray:
-    """The refinement's correction of ``init`` without its turn about the object's symmetry axis.
-
-    ``refined = D init``; D's rotation is split into a twist about the axis at t (``R_init a0``, through
-    ``init`` applied to ``symmetry.point``) and a swing, and only the swing is applied, about that point, with
-    D's displacement of it. For a sphere (``quality == "spherical"``) only D's displacement of the centre.
-    """
-    from scipy.spatial.transform import Rotation
-
-    D = refined @ np.linalg.inv(init)
-    p = init[:3, :3] @ symmetry.point + init[:3, 3]
-    target = D[:3, :3] @ p + D[:3, 3]
-    S = np.eye(3)
-    if symmetry.quality == "axis_symmetric":
-        a = init[:3, :3] @ symmetry.axis
-        q = Rotation.from_matrix(D[:3, :3]).as_quat()  # x, y, z, w
-        twist = Rotation.from_rotvec(2 * np.arctan2(q[:3] @ a, q[3]) * a)
-        S = (Rotation.from_matrix(D[:3, :3]) * twist.inv()).as_matrix()
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = S, target - S @ p
-    return out @ init
-
-
-def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray,
-                          pose_t: np.ndarray, symmetry, *, max_deg: float = 90.0, huber_px: float = 2.0,
-                          min_points: int = 8) -> np.ndarray:
-    """``M`` turned about the object's symmetry axis by the angle that best explains the 2D tracks at t.
-
-    The axis at t is ``M`` applied to ``symmetry.axis`` through ``symmetry.point`` (first-frame coordinates).
-    The angle minimises the Huber cost (``huber_px``) of the reprojection error of the first-frame points
-    ``X0[sel]`` against their tracks ``uv[sel]``: a grid of 1 degree over +/- ``max_deg``, then a bounded
-    refinement. Frame t's depth is not used. ``M`` is turned only when ``min_points`` tracks or more are
-    there and the turn lowers both the cost by 30 % and the median error by half a pixel.
-    """
-    from scipy.optimize import minimize_scalar
-    from scipy.spatial.transform import Rotation
-
-    if sel.sum() < min_points:
-        return M
-    a = M[:3, :3] @ symmetry.axis
-    p = M[:3, :3] @ symmetry.point + M[:3, 3]
-    X, obs = X0[sel], uv[sel]
-    to_cam = np.linalg.inv(pose_t)
-
-    def turned(phi):
-        R = Rotation.from_rotvec(phi * a).as_matrix()
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, p - R @ p
-        return T @ M
-
-    def errors(phi):
-        return np.nan_to_num(_track_errors(to_cam @ turned(phi), X, obs, K), nan=1e3)
-
-    def cost(phi):
-        e = errors(phi)
-        return float(np.sum(np.where(e < huber_px, 0.5 * e ** 2, huber_px * (e - 0.5 * huber_px))))
-
-    grid = np.radians(np.arange(-max_deg, max_deg + 0.5, 1.0))
-    best = grid[int(np.argmin([cost(g) for g in grid]))]
-    best = minimize_scalar(cost, bounds=(best - np.radians(1), best + np.radians(1)), method="bounded").x
-    c0, c1 = cost(0.0), cost(best)
-    if c1 < 0.7 * c0 and np.median(errors(best)) < np.median(errors(0.0)) - 0.5:
-        return turned(best)
-    return M
 
 
 def pnp_step(X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray, pose_t: np.ndarray,
@@ -249,10 +172,13 @@ class TrackedMotion:
         window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
         symmetric_twist: for an object whose shape is a surface of revolution (``MotionInputs.symmetry``), where
             the turn about its axis comes from, the refinement keeping the rest (which its geometry fixes):
-            ``reprojection`` (the turn that best explains the 2D tracks of the first frame's points at t,
-            :func:`twist_by_reprojection`: absolute, so it does not drift), ``tracks`` (the tracks' 3D
-            increments chained from step to step) or ``refinement`` (as for any object; its geometry cannot
-            see that turn and pulls it back towards the first frame's).
+            ``photometric`` (default: the turn at which frame t's pixels of the whole revolved surface best
+            match frame t-1's, :func:`twist_by_photometry`; no tracks, chained; ``reprojection`` where the
+            points make no revolved side, a flat lid), ``reprojection`` (the turn that best explains the 2D
+            tracks of the first frame's points at t, :func:`twist_by_reprojection`: absolute, but the tracks
+            slide along a stripe), ``tracks`` (the tracks' 3D increments chained from step to step) or
+            ``refinement`` (as for any object; its geometry cannot see that turn and pulls it back towards
+            the first frame's).
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
             tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
@@ -264,7 +190,7 @@ class TrackedMotion:
                  depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003,
                  refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15,
-                 symmetric_twist: Literal["reprojection", "tracks", "refinement"] = "reprojection",
+                 symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  consistency_px: float | None = None):
         """Keep the parameters."""
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
@@ -298,7 +224,7 @@ class TrackedMotion:
         fit_q, rmse_q, refined = np.zeros(T), np.full(T, np.nan), np.zeros(T)
         fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
         reproj, refused = np.full(T, np.nan), np.zeros(T)
-        reproj[0] = 0.0
+        reproj[0], look = 0.0, {}
         for t in range(1, T):
             init = self._initial(clip, x, xyz, ok, M[t - 1], t)
             if not self.refine:
@@ -308,23 +234,39 @@ class TrackedMotion:
                 continue
             M[t], fit_q[t], rmse_q[t] = self._refine(clip, x, source, init, t)
             sel = ok[0] & x.tracks.visible[t]
-            reproj[t] = reprojection_px(M[t], xyz[0], x.tracks.uv[t], sel, clip.K, x.poses[t])
+            err = partial(reprojection_px, X0=xyz[0], uv=x.tracks.uv[t], sel=sel, K=clip.K, pose_t=x.poses[t])
             if fit_q[t] < self.refine_min_fitness or not rmse_q[t] <= self.refine_max_rmse:  # trust only a tight fit
                 M[t] = init
-            elif self.consistency_px is not None and reproj[t] > self.consistency_px and \
-                    reproj[t] > 2 * reprojection_px(init, xyz[0], x.tracks.uv[t], sel, clip.K, x.poses[t]):
+            elif self.consistency_px is not None and err(M[t]) > max(self.consistency_px, 2 * err(init)):
                 M[t], refused[t] = init, 1.0
             else:
                 refined[t] = 1.0
-                sym = getattr(x.symmetry, "quality", "ok")
-                if self.symmetric_twist == "tracks" and sym != "ok":
-                    M[t] = keep_twist(M[t], init, x.symmetry)
-                elif self.symmetric_twist == "reprojection" and sym == "axis_symmetric":
-                    M[t] = twist_by_reprojection(M[t], xyz[0], x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
-            if not refined[t]:
-                reproj[t] = reprojection_px(M[t], xyz[0], x.tracks.uv[t], sel, clip.K, x.poses[t])
+                M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look)
+            reproj[t] = err(M[t])  # of the motion as kept
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
                    "inconsistent": refused}
+
+    def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
+               sel: np.ndarray, t: int, look: dict) -> np.ndarray:
+        """A refined ``M`` with its turn about a symmetric object's axis taken as ``symmetric_twist`` says.
+
+        ``M_prev``: the motion kept at t-1; ``look``: the revolved surface and grey frames, filled on first use.
+        """
+        sym = getattr(x.symmetry, "quality", "ok")
+        if self.symmetric_twist == "tracks" and sym != "ok":
+            return keep_twist(M, init, x.symmetry)
+        if sym != "axis_symmetric" or self.symmetric_twist not in ("reprojection", "photometric"):
+            return M
+        if self.symmetric_twist == "photometric":
+            if "surface" not in look:  # once per clip
+                look["surface"] = revolved_surface(x.points, x.symmetry)
+            if len(look["surface"][0]):
+                for k in (t - 1, t):
+                    look[k] = look[k] if k in look else grey_frame(clip.rgb[k])
+                look.pop(t - 2, None)
+                return twist_by_photometry(M, M_prev, look["surface"], (look[t - 1], look[t]), clip.K,
+                                           (x.poses[t - 1], x.poses[t]), x.symmetry, (x.depth[t - 1], x.depth[t]))
+        return twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
 
     def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
         """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""

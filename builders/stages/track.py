@@ -125,13 +125,16 @@ def sample_depth_robust(depth: np.ndarray, uv: np.ndarray, k: int = 5) -> np.nda
     return out
 
 
-def median_depth(depth: np.ndarray, k: int = 5) -> np.ndarray:
-    """NaN-aware k x k median filter of a depth map (or crop): holes and flying pixels removed."""
+def median_depth(depth: np.ndarray, k: int = 5, min_valid: int | None = None) -> np.ndarray:
+    """NaN-aware k x k median filter of a depth map (or crop): holes and flying pixels removed.
+
+    NaN where fewer than ``min_valid`` of the window's pixels have depth (default: half of them).
+    """
     H, W = depth.shape
     r = k // 2
     pad = np.pad(depth, r, mode="edge")
     stack = np.stack([pad[i : i + H, j : j + W] for i in range(k) for j in range(k)], axis=-1)
-    valid = np.isfinite(stack).sum(-1) >= (k * k + 1) // 2
+    valid = np.isfinite(stack).sum(-1) >= ((k * k + 1) // 2 if min_valid is None else min_valid)
     out = np.full(depth.shape, np.nan, dtype=np.float32)
     if valid.any():
         out[valid] = np.nanmedian(stack[valid], axis=-1)

@@ -17,7 +17,7 @@ from egotraj_builders.synthetic.render import Body, Texture
 from egotraj_builders.synthetic.shapes import RIGID_CATEGORIES, _box, _cyl
 from scipy.spatial.transform import Rotation
 
-from egotraj_data.geometry import se3
+from egotraj_data.geometry import rotation_about
 
 #: categories whose shape is a surface of revolution about their local z (a sphere: about every axis)
 SYMMETRIC = ("cylinder", "bottle", "bowl", "sphere", "lid", "pot")
@@ -76,7 +76,7 @@ def tilt(rng: np.random.Generator, poses: dict[str, np.ndarray]) -> np.ndarray:
     axis = np.array([np.cos(a), np.sin(a), 0.0])
     pivot = np.array([0.0, 0.15, 0.0])
     R = Rotation.from_rotvec(np.radians(rng.uniform(3, 10)) * axis).as_matrix()
-    T = se3(R, pivot - R @ pivot)
+    T = rotation_about(R, pivot)
     for name in poses:
         if name != "room":
             poses[name] = T @ poses[name]

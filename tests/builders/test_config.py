@@ -27,7 +27,9 @@ from egotraj_data.errors import BackendNotFoundError
      r"calibrate backend 'plane', 'photometric': unknown parameter 'itres'"),
     ({"curate": {"min_seg_score": "high"}}, ValueError, "curate.min_seg_score must be float"),
     ({"curate": {"min_sg_score": 0.2}}, ValueError, "curate has no key 'min_sg_score'"),
-    ({"n_points": 12.5}, ValueError, "'n_points' must be an int"),
+    ({"n_points": 12.5}, ValueError, "'n_points' must be int, got float 12.5"),
+    ({"flying_rel": "0.1"}, ValueError, "'flying_rel' must be float, got str"),
+    ({"flying_rel": -0.1}, ValueError, "flying_rel >= 0"),
     ({"depth": {"backend": "sensor", "extra": 1}}, ValueError, r"stage 'depth' has unknown key\(s\) \['extra'\]"),
     ({"depth": ["sensor"]}, ValueError, r"stage 'depth' needs \{backend: NAME"),
 ])
@@ -55,7 +57,9 @@ def test_good_overrides_and_presets():
 
 def test_params_hash_covers_every_stage_and_option():
     base = PRESETS["egotraj"].params_hash()
+    assert load_config("egotraj", {"flying_rel": 1}).flying_rel == 1  # an int is a float here
     for over in ({"localize": "window"}, {"describe": "oracle"}, {"n_points": 4096}, {"curate": {"min_points": 20}},
+                 {"flying_rel": 0.0},
                  {"motion": {"backend": "tracks", "params": {"refine": False}}}):
         assert load_config("egotraj", over).params_hash() != base, over
     assert load_config("egotraj", {}).params_hash() == base

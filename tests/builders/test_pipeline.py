@@ -14,7 +14,9 @@ cv2 = pytest.importorskip("cv2", reason="install egotraj[build]")
 
 from egotraj_builders.clip_dir import read_clip  # noqa: E402
 from egotraj_builders.config import load_config  # noqa: E402
-from egotraj_builders.pipeline import StageError, extract  # noqa: E402
+from egotraj_builders.pipeline import StageError, extract, object_cloud  # noqa: E402
+from egotraj_builders.stages.clouds import off_surface  # noqa: E402
+from egotraj_builders.stages.depth import OracleDepth  # noqa: E402
 from egotraj_builders.synthetic.clip_layout import write_clip  # noqa: E402
 from egotraj_builders.synthetic.world import TakeConfig  # noqa: E402
 
@@ -122,6 +124,22 @@ def test_external_tracks_adapter(clip_dir, tmp_path):
     assert ade < 0.01 and gd < 2.0
 
 
+def test_flying_pixels_are_dropped_from_the_first_frame_cloud(clip_dir):
+    """The pipeline's cloud leaves out what ``off_surface`` finds, and nothing at exact depth."""
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    clip = read_clip(clip_dir)
+    mask = cv2.imread(str(clip_dir / "mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    exact = OracleDepth().estimate(clip)[0]
+    assert not off_surface(exact, mask).any()  # a surface seen at grazing angles is kept whole
+    noisy = OracleDepth(noise_level=0.02, seed=3, family="heldout").estimate(clip)[0]
+    off = off_surface(noisy, mask)
+    raw, _ = object_cloud(clip, noisy, mask)
+    clean, rgb = object_cloud(clip, noisy, mask, flying_rel=0.1)
+    assert off.sum() > 5 and len(clean) == len(rgb) == len(raw) - off.sum()
+    c_true = np.asarray(gt["positions"][0])  # the visible points' centroid at exact depth
+    assert np.linalg.norm(clean.mean(0) - c_true) < np.linalg.norm(raw.mean(0) - c_true)
+
+
 def test_non_rigid_objects_are_dropped_before_any_image_work(clip_dir):
     clip = replace(read_clip(clip_dir), action="C folds the towel on the table.", object_name=None)
     res = extract(clip, load_config())
@@ -135,13 +153,13 @@ def test_a_failing_stage_is_named(clip_dir):
     assert e.value.stage == "camera (given)"
 
 
-def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_tracks(tmp_path):
+def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_images(tmp_path):
     """A cylinder rotated about its own axis (tuning seed 40): the shape cannot show the turn."""
     gt = write_clip(tmp_path, seed=40, config=TakeConfig(width=160, height=160), fps=10.0, progress=False)
     assert gt["verb"] == "rotate" and gt["category"] == "cylinder" and gt["symmetric"]
     clip = replace(read_clip(tmp_path), T_world_camera=np.asarray(gt["camera_poses"]))
     about = {}
-    for twist in ("refinement", "reprojection"):
+    for twist in ("refinement", "reprojection", "photometric"):
         res = extract(clip, load_config("egotraj", {"camera": "given", "motion": {
             "backend": "tracks", "params": {"symmetric_twist": twist}}}))
         assert res.symmetry.quality == "axis_symmetric"
@@ -151,3 +169,4 @@ def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_track
         err = G.geodesic_angle(R_est, R_gt)
         about[twist] = np.degrees(err[-1])
     assert about["reprojection"] < about["refinement"] - 5, about
+    assert about["photometric"] < min(about["reprojection"], about["refinement"] - 5), about  # 65, 82, 99 degrees

@@ -56,6 +56,16 @@ def test_se3_inverse_and_associativity(seed):
     np.testing.assert_allclose(back, p, atol=1e-12)
 
 
+def test_rotation_about_keeps_its_point_and_rotates_the_rest(rng):
+    R = Rotation.random(5, random_state=7).as_matrix()
+    p = rng.normal(size=(5, 3))
+    T = G.rotation_about(R, p)
+    np.testing.assert_allclose(G.transform_points(T, p[:, None])[:, 0], p, atol=1e-12)
+    x = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(G.transform_points(T, x[:, None])[:, 0], np.einsum("nij,nj->ni", R, x - p) + p,
+                               atol=1e-12)
+
+
 def test_backproject_then_project_roundtrip(rng):
     K = G.intrinsics_matrix(500.0, 480.0, 320.0, 240.0)
     uv = rng.uniform(0, 640, (10, 2))

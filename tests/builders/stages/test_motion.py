@@ -7,8 +7,9 @@ import pytest
 
 pytest.importorskip("open3d")
 
-from egotraj_builders.stages.motion import MotionInputs, TrackedMotion, reprojection_px
+from egotraj_builders.stages.motion import MotionInputs, TrackedMotion
 from egotraj_builders.stages.track import Tracks
+from egotraj_builders.stages.twist import reprojection_px
 from scipy.spatial.transform import Rotation
 
 from egotraj_data.geometry import se3, transform_points
@@ -68,8 +69,8 @@ def test_a_refinement_that_agrees_with_the_tracks_is_kept():
 
 
 def test_keep_twist_takes_the_turn_about_the_axis_from_the_tracks():
-    from egotraj_builders.stages.motion import keep_twist
     from egotraj_builders.stages.symmetry import Symmetry
+    from egotraj_builders.stages.twist import keep_twist
 
     c = np.array([0.02, -0.01, 0.5])
     axis = np.array([0.0, -0.8, -0.6])  # a can's axis, tilted towards the camera
@@ -88,8 +89,8 @@ def test_keep_twist_takes_the_turn_about_the_axis_from_the_tracks():
 
 
 def test_twist_by_reprojection_recovers_a_turn_the_shape_cannot_show():
-    from egotraj_builders.stages.motion import twist_by_reprojection
     from egotraj_builders.stages.symmetry import Symmetry
+    from egotraj_builders.stages.twist import twist_by_reprojection
 
     clip, x, xyz, truth = _scene(T=6, step_deg=8.0)
     sym = Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.01, np.array([0.0, 0.0, 0.5]))

@@ -1,0 +1,227 @@
+"""The turn of a symmetric object about its axis, which its shape cannot show (this project's addition).
+
+For a surface of revolution (:mod:`~egotraj_builders.stages.symmetry`), a refinement against the first
+frame's cloud fixes everything but the turn about the axis; these functions take that turn from the images:
+:func:`twist_by_reprojection` from the 2D tracks, :func:`twist_by_photometry` from the pixels themselves
+(no tracks, so no tracker drift along a stripe), :func:`keep_twist` from the tracks' 3D increments.
+
+Frames: first-frame camera coordinates (OpenCV axes, metres); poses ``T_first_from_t``; pixels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from egotraj_data import geometry
+from egotraj_data.geometry import transform_points
+
+
+def reprojection_px(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray,
+                    pose_t: np.ndarray) -> float:
+    """Median distance (pixels) between the tracks and the first-frame points moved by ``M``.
+
+    ``X0`` (N, 3) first-frame points, ``uv`` (N, 2) their tracks at t, seen from ``pose_t``
+    (``T_first_from_t``), over ``sel``; NaN when fewer than 3 points are selected.
+    """
+    if sel.sum() < 3:
+        return float("nan")
+    return float(np.nanmedian(_track_errors(np.linalg.inv(pose_t) @ M, X0[sel], uv[sel], K)))
+
+
+def _track_errors(G: np.ndarray, X: np.ndarray, uv: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N,) pixel distances between ``uv`` and the points ``X`` moved into the camera by ``G`` and projected."""
+    return np.linalg.norm(geometry.project(transform_points(G, X), K) - uv, axis=1)
+
+
+def turn(M: np.ndarray, symmetry, phi: float) -> np.ndarray:
+    """``M`` (4, 4) followed by a turn of ``phi`` radians about the symmetry axis where ``M`` puts it."""
+    from scipy.spatial.transform import Rotation
+
+    a = M[:3, :3] @ symmetry.axis
+    p = M[:3, :3] @ symmetry.point + M[:3, 3]
+    return geometry.rotation_about(Rotation.from_rotvec(phi * a).as_matrix(), p) @ M
+
+
+def keep_twist(refined: np.ndarray, init: np.ndarray, symmetry) -> np.ndarray:
+    """The refinement's correction of ``init`` without its turn about the object's symmetry axis.
+
+    ``refined = D init``; D's rotation is split into a twist about the axis at t (``R_init a0``, through
+    ``init`` applied to ``symmetry.point``) and a swing, and only the swing is applied, about that point, with
+    D's displacement of it. For a sphere (``quality == "spherical"``) only D's displacement of the centre.
+    """
+    from scipy.spatial.transform import Rotation
+
+    D = refined @ np.linalg.inv(init)
+    p = init[:3, :3] @ symmetry.point + init[:3, 3]
+    target = D[:3, :3] @ p + D[:3, 3]
+    S = np.eye(3)
+    if symmetry.quality == "axis_symmetric":
+        a = init[:3, :3] @ symmetry.axis
+        q = Rotation.from_matrix(D[:3, :3]).as_quat()  # x, y, z, w
+        twist = Rotation.from_rotvec(2 * np.arctan2(q[:3] @ a, q[3]) * a)
+        S = (Rotation.from_matrix(D[:3, :3]) * twist.inv()).as_matrix()
+    return geometry.se3(S, target - S @ p) @ init
+
+
+def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray,
+                          pose_t: np.ndarray, symmetry, *, max_deg: float = 90.0, huber_px: float = 2.0,
+                          min_points: int = 8) -> np.ndarray:
+    """``M`` turned about the object's symmetry axis by the angle that best explains the 2D tracks at t.
+
+    The axis at t is ``M`` applied to ``symmetry.axis`` through ``symmetry.point`` (first-frame coordinates).
+    The angle minimises the Huber cost (``huber_px``) of the reprojection error of the first-frame points
+    ``X0[sel]`` against their tracks ``uv[sel]``: a grid of 1 degree over +/- ``max_deg``, then a bounded
+    refinement. Frame t's depth is not used. ``M`` is turned only when ``min_points`` tracks or more are
+    there and the turn lowers both the cost by 30 % and the median error by half a pixel.
+    """
+    from scipy.optimize import minimize_scalar
+
+    if sel.sum() < min_points:
+        return M
+    X, obs = X0[sel], uv[sel]
+    to_cam = np.linalg.inv(pose_t)
+
+    def turned(phi):
+        return turn(M, symmetry, phi)
+
+    def errors(phi):
+        return np.nan_to_num(_track_errors(to_cam @ turned(phi), X, obs, K), nan=1e3)
+
+    def cost(phi):
+        e = errors(phi)
+        return float(np.sum(np.where(e < huber_px, 0.5 * e ** 2, huber_px * (e - 0.5 * huber_px))))
+
+    grid = np.radians(np.arange(-max_deg, max_deg + 0.5, 1.0))
+    best = grid[int(np.argmin([cost(g) for g in grid]))]
+    best = minimize_scalar(cost, bounds=(best - np.radians(1), best + np.radians(1)), method="bounded").x
+    c0, c1 = cost(0.0), cost(best)
+    if c1 < 0.7 * c0 and np.median(errors(best)) < np.median(errors(0.0)) - 0.5:
+        return turned(best)
+    return M
+
+
+def grey_frame(rgb: np.ndarray, sigma: float = 1.0) -> np.ndarray:
+    """(H, W) float32 grey levels of an RGB frame, Gaussian-blurred by ``sigma`` pixels."""
+    import cv2
+
+    return cv2.GaussianBlur(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32),
+                            (0, 0), sigma)
+
+
+def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear grey levels at pixels ``uv`` (N, 2); NaN outside the image."""
+    import cv2
+
+    H, W = grey.shape
+    uv = np.asarray(uv, np.float32)
+    out = cv2.remap(grey, uv[:, :1].copy(), uv[:, 1:].copy(), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=np.nan).ravel()
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+    return np.where(inside, out, np.nan)
+
+
+def revolved_surface(points: np.ndarray, symmetry, *, bin_m: float = 0.004, step_deg: float = 3.0,
+                     min_bin: int = 5, min_bins: int = 5, max_misfit: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """The whole surface of revolution that the first frame's visible side of ``points`` (N, 3) belongs to.
+
+    The profile (median radius about ``symmetry``'s axis per ``bin_m`` of height, metres) turned through 360
+    degrees in steps of ``step_deg``: ``(points (M, 3), outward unit normals (M, 3))``, first-frame camera
+    coordinates. The back, which the first frame does not show, is where a turned object's texture comes from.
+    Empty (M = 0) where the points are no such side: fewer than ``min_bins`` heights with ``min_bin`` points
+    each (a flat lid), or a median misfit of the radius above ``max_misfit`` of the profile's radius.
+    """
+    a, p = symmetry.axis / np.linalg.norm(symmetry.axis), symmetry.point
+    d = np.asarray(points, float) - p
+    h = d @ a
+    r = np.linalg.norm(d - h[:, None] * a, axis=1)
+    k = np.floor((h - h.min()) / bin_m).astype(int)
+    counts = np.bincount(k)
+    rows = [(np.median(h[k == b]), np.median(r[k == b])) for b in np.flatnonzero(counts >= min_bin)]
+    if len(rows) < max(2, min_bins):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    hb, rb = np.array(rows).T
+    if np.median(np.abs(r - np.interp(h, hb, rb))) > max_misfit * np.median(rb):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    slope = np.gradient(rb, hb)
+    u = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    phi = np.radians(np.arange(0.0, 360.0, step_deg))
+    ring = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v  # (A, 3) radial directions
+    X = p + hb[None, :, None] * a + rb[None, :, None] * ring[:, None, :]
+    n = ring[:, None, :] - slope[None, :, None] * a
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return X.reshape(-1, 3), n.reshape(-1, 3)
+
+
+def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: np.ndarray, K: np.ndarray,
+          min_cos: float, depth: np.ndarray | None = None, occlusion: float = 0.03) -> np.ndarray:
+    """Grey levels (NaN where unseen) of the surface points ``X`` (normals ``n``) moved by ``T``, seen from ``pose``.
+
+    A point is seen where its normal faces the camera by more than ``min_cos`` (not at a grazing angle) and,
+    given the frame's ``depth`` (metres), where that depth does not put something in front of it by more
+    than ``occlusion`` (relative): a hand turning the object.
+    """
+    Y, m = transform_points(T, X), n @ T[:3, :3].T
+    view = pose[:3, 3] - Y
+    facing = np.einsum("ij,ij->i", m, view) > min_cos * np.linalg.norm(view, axis=1)
+    out = np.full(len(X), np.nan)
+    if not facing.any():
+        return out
+    cam = transform_points(np.linalg.inv(pose), Y[facing])
+    uv = geometry.project(cam, K)
+    g = sample_grey(grey, uv)
+    if depth is not None:
+        H, W = depth.shape
+        u = np.clip(np.nan_to_num(np.round(uv[:, 0])), 0, W - 1).astype(int)
+        v = np.clip(np.nan_to_num(np.round(uv[:, 1])), 0, H - 1).astype(int)
+        with np.errstate(invalid="ignore"):
+            g[depth[v, u] < cam[:, 2] * (1 - occlusion)] = np.nan  # NaN depth (a hole) hides nothing
+    out[facing] = g
+    return out
+
+
+def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.ndarray, np.ndarray],
+                        grey: tuple[np.ndarray, np.ndarray], K: np.ndarray, poses: tuple[np.ndarray, np.ndarray],
+                        symmetry, depth: tuple[np.ndarray, np.ndarray] | None = None, *, max_deg: float = 45.0,
+                        min_cos: float = 0.3, occlusion: float = 0.03, min_points: int = 50,
+                        min_gain: float = 0.3) -> np.ndarray:
+    """``M`` turned about the object's symmetry axis by the angle at which frame t looks most like frame t-1.
+
+    ``surface``: the object's whole surface of revolution and its normals (:func:`revolved_surface`);
+    ``M_prev`` the motion kept at t-1; ``grey``, ``poses`` (``T_first_from_t``) and ``depth`` (metres,
+    optional): frames t-1 and t (:func:`grey_frame`). The surface is moved by ``M_prev`` and read in frame
+    t-1, then moved by ``M`` turned by each angle and read in frame t, where it is seen (:func:`_seen`:
+    facing the camera by ``min_cos``, and not behind what the depth shows by more than ``occlusion``);
+    the cost is 1 - the zero-mean normalised cross-correlation of the points seen in both (a change of
+    overall brightness does not count). Frame to frame, the texture is the same texture under nearly the
+    same light, whichever side of the object is in view; the 2D pixels are compared, not tracks, so nothing
+    slides along a stripe. A grid of 1 degree over +/- ``max_deg``, then a bounded refinement; ``M`` is turned
+    only where ``min_points`` or more points are seen both times and the cost falls by ``min_gain`` (relative).
+    """
+    from scipy.optimize import minimize_scalar
+
+    X, n = surface
+    d0, d1 = depth if depth is not None else (None, None)
+    ref = _seen(M_prev, X, n, poses[0], grey[0], K, min_cos, d0, occlusion)
+    keep = np.isfinite(ref)
+    if keep.sum() < min_points:
+        return M
+    X, n, ref = X[keep], n[keep], ref[keep]
+
+    def cost(phi):
+        It = _seen(turn(M, symmetry, phi), X, n, poses[1], grey[1], K, min_cos, d1, occlusion)
+        ok = np.isfinite(It)
+        if ok.sum() < min_points:
+            return 2.0, int(ok.sum())
+        A, B = ref[ok] - ref[ok].mean(), It[ok] - It[ok].mean()
+        return 1.0 - float(A @ B / max(np.sqrt((A @ A) * (B @ B)), 1e-12)), int(ok.sum())
+
+    grid = np.radians(np.arange(-max_deg, max_deg + 0.5, 1.0))
+    best = grid[int(np.argmin([cost(g)[0] for g in grid]))]
+    best = minimize_scalar(lambda f: cost(f)[0], bounds=(best - np.radians(1), best + np.radians(1)),
+                           method="bounded").x
+    (c0, n0), (c1, n1) = cost(0.0), cost(best)
+    if min(n0, n1) >= min_points and c1 < (1.0 - min_gain) * c0:
+        return turn(M, symmetry, best)
+    return M

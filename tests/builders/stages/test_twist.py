@@ -1,0 +1,66 @@
+"""The turn of a can about its own axis, from the pixels of two rendered frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("open3d")
+
+from egotraj_builders.stages.symmetry import Symmetry
+from egotraj_builders.stages.twist import grey_frame, revolved_surface, turn, twist_by_photometry
+from egotraj_builders.synthetic.render import Body, Renderer, Texture
+from egotraj_builders.synthetic.shapes import _box, _cyl
+from scipy.spatial.transform import Rotation
+
+from egotraj_data.geometry import backproject_depth, se3
+
+K = np.array([[220.0, 0, 80], [0, 220.0, 60], [0, 0, 1]])
+AXIS, BASE = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.05, 0.45])  # upright can, first-frame camera
+
+
+def _frames(turn_deg: float, hand: bool):
+    """Frames 0 and 1 (rgb, depth) of a textured can turned by ``turn_deg`` about its axis between them."""
+    rng = np.random.default_rng(4)
+    can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48), Texture.random(rng, (10, 25)))
+    wall = Body.from_mesh("wall", 2, _box(2.0, 2.0, 0.01), Texture.random(rng, (3, 6)))
+    T0 = se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), BASE)  # body z up the image
+    T1 = T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
+    r = Renderer(K, 160, 120, ss=1)
+    out = []
+    for i, T in enumerate((T0, T1)):
+        items = [(can, T), (wall, se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), [-1, 1, 1.2]))]
+        if hand:  # a "finger" in front of the can that moves with it, faster than its surface
+            finger = Body.from_mesh("finger", 3, _box(0.015, 0.015, 0.06), Texture.random(rng, (30, 40)))
+            items.append((finger, se3(np.eye(3), [0.01 + 0.012 * i, -0.03, 0.40])))
+        f = r.render(items, np.eye(4))
+        out.append((f.rgb, np.where(f.depth > 0, f.depth, np.nan), f.instance == 1))
+    return out, T1 @ np.linalg.inv(T0)
+
+
+@pytest.mark.parametrize("hand", [False, True])
+def test_the_turn_comes_from_the_pixels_of_the_whole_revolved_surface(hand):
+    (f0, f1), truth = _frames(6.0, hand)
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    cloud = pts[valid & f0[2]]
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    X, n = revolved_surface(cloud, sym)
+    r = np.linalg.norm((X - BASE) - np.outer((X - BASE) @ AXIS, AXIS), axis=1)
+    assert len(X) > 1000 and np.allclose(r, 0.035, atol=0.002)  # the back of the can too, at its radius
+    grey, poses, depth = (grey_frame(f0[0]), grey_frame(f1[0])), (np.eye(4), np.eye(4)), (f0[1], f1[1])
+    out = twist_by_photometry(np.eye(4), np.eye(4), (X, n), grey, K, poses, sym, depth)
+    err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    assert err < 0.3, err  # 0.6 with the finger when the depth is not used to see it
+    # already right: left alone; and no turn without the pixels to show one
+    assert np.allclose(twist_by_photometry(truth, np.eye(4), (X, n), grey, K, poses, sym, depth), truth, atol=1e-3)
+    same = (grey[0], grey[0])
+    assert np.array_equal(twist_by_photometry(np.eye(4), np.eye(4), (X, n), same, K, poses, sym), np.eye(4))
+
+
+def test_turn_is_about_the_axis_where_the_motion_puts_it():
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    M = se3(Rotation.from_euler("z", 30, degrees=True).as_matrix(), [0.1, 0.0, 0.05])
+    T = turn(M, sym, np.radians(20))
+    p = M[:3, :3] @ BASE + M[:3, 3]
+    assert np.allclose(T[:3, :3] @ BASE + T[:3, 3], p)  # the axis point stays
+    assert np.isclose(np.degrees(Rotation.from_matrix(T[:3, :3] @ M[:3, :3].T).magnitude()), 20)
