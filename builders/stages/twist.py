@@ -33,13 +33,16 @@ def _track_errors(G: np.ndarray, X: np.ndarray, uv: np.ndarray, K: np.ndarray) -
     return np.linalg.norm(geometry.project(transform_points(G, X), K) - uv, axis=1)
 
 
-def turn(M: np.ndarray, symmetry, phi: float) -> np.ndarray:
-    """``M`` (4, 4) followed by a turn of ``phi`` radians about the symmetry axis where ``M`` puts it."""
+def turn(M: np.ndarray, symmetry, phi) -> np.ndarray:
+    """``M`` (4, 4) followed by a turn of ``phi`` radians about the symmetry axis where ``M`` puts it.
+
+    ``phi`` a number, or (G,) angles for (G, 4, 4).
+    """
     from scipy.spatial.transform import Rotation
 
     a = M[:3, :3] @ symmetry.axis
     p = M[:3, :3] @ symmetry.point + M[:3, 3]
-    return geometry.rotation_about(Rotation.from_rotvec(phi * a).as_matrix(), p) @ M
+    return geometry.rotation_about(Rotation.from_rotvec(np.multiply.outer(phi, a)).as_matrix(), p) @ M
 
 
 def keep_twist(refined: np.ndarray, init: np.ndarray, symmetry) -> np.ndarray:
@@ -114,8 +117,11 @@ def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
     H, W = grey.shape
     uv = np.asarray(uv, np.float32)
-    out = cv2.remap(grey, uv[:, :1].copy(), uv[:, 1:].copy(), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=np.nan).ravel()
+    n, cols = len(uv), 1024  # remap's maps are images: fewer than 32767 rows
+    pad = np.full((-n % cols, 2), -1.0, np.float32)
+    maps = np.concatenate([uv, pad]).reshape(-1, cols, 2)
+    out = cv2.remap(grey, np.ascontiguousarray(maps[..., 0]), np.ascontiguousarray(maps[..., 1]), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).ravel()[:n]
     inside = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
     return np.where(inside, out, np.nan)
 
@@ -158,27 +164,42 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
           min_cos: float, depth: np.ndarray | None = None, occlusion: float = 0.03) -> np.ndarray:
     """Grey levels (NaN where unseen) of the surface points ``X`` (normals ``n``) moved by ``T``, seen from ``pose``.
 
-    A point is seen where its normal faces the camera by more than ``min_cos`` (not at a grazing angle) and,
-    given the frame's ``depth`` (metres), where that depth does not put something in front of it by more
-    than ``occlusion`` (relative): a hand turning the object.
+    ``T`` (..., 4, 4) gives (..., N). A point is seen where its normal faces the camera by more than ``min_cos``
+    (not at a grazing angle) and, given the frame's ``depth`` (metres), where that depth does not put
+    something in front of it by more than ``occlusion`` (relative): a hand turning the object.
     """
-    Y, m = transform_points(T, X), n @ T[:3, :3].T
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    Y = X @ Rt + T[..., None, :3, 3]  # matmul, not einsum: this runs for every angle of the search
     view = pose[:3, 3] - Y
-    facing = np.einsum("ij,ij->i", m, view) > min_cos * np.linalg.norm(view, axis=1)
-    out = np.full(len(X), np.nan)
-    if not facing.any():
-        return out
-    cam = transform_points(np.linalg.inv(pose), Y[facing])
+    facing = ((n @ Rt) * view).sum(-1) > min_cos * np.sqrt((view * view).sum(-1))
+    to_cam = np.linalg.inv(pose)
+    cam = Y @ to_cam[:3, :3].T + to_cam[:3, 3]
     uv = geometry.project(cam, K)
-    g = sample_grey(grey, uv)
+    g = sample_grey(grey, uv.reshape(-1, 2)).reshape(uv.shape[:-1])
+    g[~facing] = np.nan
     if depth is not None:
         H, W = depth.shape
-        u = np.clip(np.nan_to_num(np.round(uv[:, 0])), 0, W - 1).astype(int)
-        v = np.clip(np.nan_to_num(np.round(uv[:, 1])), 0, H - 1).astype(int)
+        u = np.clip(np.nan_to_num(np.round(uv[..., 0])), 0, W - 1).astype(int)
+        v = np.clip(np.nan_to_num(np.round(uv[..., 1])), 0, H - 1).astype(int)
         with np.errstate(invalid="ignore"):
-            g[depth[v, u] < cam[:, 2] * (1 - occlusion)] = np.nan  # NaN depth (a hole) hides nothing
-    out[facing] = g
-    return out
+            g[depth[v, u] < cam[..., 2] * (1 - occlusion)] = np.nan  # NaN depth (a hole) hides nothing
+    return g
+
+
+def _ncc_costs(ref: np.ndarray, grey: np.ndarray, min_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``grey`` (G, N): 1 - its zero-mean NCC with ``ref`` (N,) over the finite entries, and their count.
+
+    The cost is 2 (worse than any correlation) where fewer than ``min_points`` entries are finite.
+    """
+    w = np.isfinite(grey)
+    cnt = w.sum(1)
+    g = np.where(w, grey, 0.0)
+    r = np.where(w, ref, 0.0)
+    c = np.maximum(cnt, 1)
+    A = np.where(w, r - (r.sum(1) / c)[:, None], 0.0)
+    B = np.where(w, g - (g.sum(1) / c)[:, None], 0.0)
+    ncc = (A * B).sum(1) / np.maximum(np.sqrt((A * A).sum(1) * (B * B).sum(1)), 1e-12)
+    return np.where(cnt >= min_points, 1.0 - ncc, 2.0), cnt
 
 
 def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.ndarray, np.ndarray],
@@ -196,8 +217,9 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
     the cost is 1 - the zero-mean normalised cross-correlation of the points seen in both (a change of
     overall brightness does not count). Frame to frame, the texture is the same texture under nearly the
     same light, whichever side of the object is in view; the 2D pixels are compared, not tracks, so nothing
-    slides along a stripe. A grid of 1 degree over +/- ``max_deg``, then a bounded refinement; ``M`` is turned
-    only where ``min_points`` or more points are seen both times and the cost falls by ``min_gain`` (relative).
+    slides along a stripe. A grid of 1 degree over +/- ``max_deg`` (evaluated at once), then a bounded
+    refinement; ``M`` is turned only where ``min_points`` or more points are seen both times and the cost
+    falls by ``min_gain`` (relative).
     """
     from scipy.optimize import minimize_scalar
 
@@ -209,19 +231,15 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
         return M
     X, n, ref = X[keep], n[keep], ref[keep]
 
-    def cost(phi):
-        It = _seen(turn(M, symmetry, phi), X, n, poses[1], grey[1], K, min_cos, d1, occlusion)
-        ok = np.isfinite(It)
-        if ok.sum() < min_points:
-            return 2.0, int(ok.sum())
-        A, B = ref[ok] - ref[ok].mean(), It[ok] - It[ok].mean()
-        return 1.0 - float(A @ B / max(np.sqrt((A @ A) * (B @ B)), 1e-12)), int(ok.sum())
+    def costs(phis):
+        seen = _seen(turn(M, symmetry, np.asarray(phis, float)), X, n, poses[1], grey[1], K, min_cos, d1, occlusion)
+        return _ncc_costs(ref, seen, min_points)
 
     grid = np.radians(np.arange(-max_deg, max_deg + 0.5, 1.0))
-    best = grid[int(np.argmin([cost(g)[0] for g in grid]))]
-    best = minimize_scalar(lambda f: cost(f)[0], bounds=(best - np.radians(1), best + np.radians(1)),
+    best = grid[int(np.argmin(costs(grid)[0]))]
+    best = minimize_scalar(lambda f: costs([f])[0][0], bounds=(best - np.radians(1), best + np.radians(1)),
                            method="bounded").x
-    (c0, n0), (c1, n1) = cost(0.0), cost(best)
+    (c0, c1), (n0, n1) = costs([0.0, best])
     if min(n0, n1) >= min_points and c1 < (1.0 - min_gain) * c0:
         return turn(M, symmetry, best)
     return M

@@ -93,8 +93,11 @@ def _alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    with open(f"/proc/{pid}/stat") as f:
-        return f.read().split()[2] != "Z"
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:  # gone between the two looks
+        return False
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -116,7 +119,9 @@ def test_kill_9_of_a_parallel_build_leaves_no_workers_and_resumes_identically(ti
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert children, "the build had no worker processes to orphan"
-    time.sleep(3.0)
+    deadline = time.time() + 3.0  # the workers must go by themselves, within 3 s
+    while time.time() < deadline and any(_alive(p) for p in children):
+        time.sleep(0.05)
     left = [p for p in children if _alive(p)]
     for p in left:
         os.kill(p, signal.SIGKILL)
