@@ -18,7 +18,8 @@ Prints Tab. 3 on both test sets, the per-verb-family breakdown (ADE, GD and GD /
 for every family), the paired-description test (share of predictions that move the object the way "to the
 left" / "to the right" / "forward" / "closer" says) and a data-scaling run of Seq2Seq with a PNG plot.
 Targets: Seq2Seq ADE >= 40 % below the better text-blind baseline (all verbs); GD <= 0.8 x "still" on the
-rotation set.
+rotation set and for each of its verbs. Checkpoints are kept by a disjoint validation set (48 takes, seeds
+13-14) on ADE and GD relative to "still" (``evaluate.relative_to_still``).
 
 Run: ``python benchmarks/model_quality.py [--families seq2seq,usst,...] [--epochs 15 --vlm-epochs 4]``
 (``--load seq2seq=DIR`` evaluates a checkpoint an earlier run trained on the same records instead).
@@ -46,11 +47,13 @@ def _data(args):
     train = synthetic_records(args.train, seed=10) + synthetic_records(args.train // 2, seed=11, verbs=ROTATION_VERBS)
     if args.move_extra:  # class balance: "to the left / right / forward / closer" is 1 take in 50 otherwise
         train += synthetic_records(args.move_extra, seed=12, verbs=("move",))
+    val = synthetic_records(32, seed=13, split="validation") + synthetic_records(16, seed=14, split="validation",
+                                                                               verbs=ROTATION_VERBS)
     tests = {"all verbs": synthetic_records(args.test, seed=20, split="test"),
              "rotation": synthetic_records(args.test, seed=21, split="test", verbs=ROTATION_VERBS)}
     print(f"{len(train)} train / {', '.join(f'{len(v)} {k}' for k, v in tests.items())} test trajectories "
           f"in {time.perf_counter() - t0:.0f} s")
-    return train, tests
+    return train, val, tests
 
 
 def _vlm_source(family: str, train_records, work: Path, hidden: int) -> tuple[Path, dict]:
@@ -80,11 +83,10 @@ def _vlm_source(family: str, train_records, work: Path, hidden: int) -> tuple[Pa
     return src, {}
 
 
-def _train(family: str, train_records, work: Path, args) -> tuple[Path, float]:
+def _train(family: str, train_records, val, work: Path, args) -> tuple[Path, float]:
     from egotraj_models.train import Recipe, train
 
     t = time.perf_counter()
-    val = train_records[-32:]
     if family in ("seq2seq", "usst"):
         recipe = Recipe.load(f"models/recipes/{family}.yaml", data="synthetic", output_dir=str(work / family),
                              epochs=args.epochs)
@@ -95,7 +97,7 @@ def _train(family: str, train_records, work: Path, args) -> tuple[Path, float]:
             stages[1]["epochs"] = max(1.0, args.vlm_epochs - stages[0]["epochs"])
         recipe = Recipe(model=str(src), data="synthetic", output_dir=str(work / family), epochs=args.vlm_epochs,
                         batch_size=16, warmup_epochs=1, lr_llm=1e-3, lr_other=1e-3, n_bins=256, eval_samples=32,
-                        freeze_vision=False, stages=stages, **extra)  # random init: no pretrained tower to keep
+                        freeze_vision=False, stages=stages, initial_pose=True, **extra)  # random init: no tower to keep
     out = train(recipe, train_records=train_records, val_records=val)
     return out, time.perf_counter() - t
 
@@ -149,7 +151,7 @@ def _families(tests, preds_by_model, gts):
     return out
 
 
-def _scaling(train_records, tests, gts, work, args, full_ade: float, base_rows) -> None:
+def _scaling(train_records, val, tests, gts, work, args, full_ade: float, base_rows) -> None:
     from egotraj_models.evaluate import table3_row
     from egotraj_models.train import Recipe, train
 
@@ -163,7 +165,7 @@ def _scaling(train_records, tests, gts, work, args, full_ade: float, base_rows) 
         sub = [train_records[i] for i in order[:n]]
         recipe = Recipe.load("models/recipes/seq2seq.yaml", data="synthetic", output_dir=str(work / f"s2s-{f}"),
                              epochs=args.epochs)
-        out = train(recipe, train_records=sub, val_records=sub[-32:])
+        out = train(recipe, train_records=sub, val_records=val)
         greedy, _ = _predict(out, tests[t], 1)
         ades.append(table3_row(greedy, gts[t], tests[t])["ade"])
     print("\ndata scaling, Seq2Seq (all-verbs test ADE, m): " + ", ".join(f"{f:g}: {a:.4f}"
@@ -210,7 +212,7 @@ def main() -> None:
     args = ap.parse_args()
     loaded = dict(x.split("=", 1) for x in args.load)
     t0 = time.perf_counter()
-    train_records, tests = _data(args)
+    train_records, val, tests = _data(args)
     gts = {t: ground_truth(r, 20) for t, r in tests.items()}
     work = Path(tempfile.mkdtemp(prefix="egotraj-mq-"))
     mean = MeanTrajectoryBaseline().fit(ground_truth(train_records, 20))
@@ -223,7 +225,7 @@ def main() -> None:
             if family in loaded:
                 outs[family], times[family] = Path(loaded[family]), float("nan")
             else:
-                outs[family], times[family] = _train(family, train_records, work, args)
+                outs[family], times[family] = _train(family, train_records, val, work, args)
             preds[family], samples[family] = {}, {}
             for t in tests:
                 preds[family][t], samples[family][t] = _predict(outs[family], tests[t], args.samples)
@@ -253,11 +255,19 @@ def main() -> None:
               f"{100 * (1 - s['all verbs']['ade'] / best_base):.0f} % lower (target >= 40 %)")
         print(f"Seq2Seq GD on the rotation set {s['rotation']['gd']:.3f} vs still {rows['still']['rotation']['gd']:.3f}: "
               f"{s['rotation']['gd'] / rows['still']['rotation']['gd']:.2f} x (target <= 0.8)")
+        rot = tests["rotation"]
+        for verb in ROTATION_VERBS:
+            idx = [i for i, r in enumerate(rot) if r["motion"] == verb]
+            sub = [rot[i] for i in idx]
+            gd = {m: table3_row([preds[m]["rotation"][i] for i in idx], [gts["rotation"][i] for i in idx], sub)["gd"]
+                  for m in ("seq2seq", "still")}
+            print(f"  {verb} ({len(idx)} takes): GD {gd['seq2seq']:.3f} vs still {gd['still']:.3f}: "
+                  f"{gd['seq2seq'] / gd['still']:.2f} x (target <= 0.8)")
     if args.json:
         args.json.write_text(json.dumps({"table3": rows, "families": fam_rows, "pairs": pairs, "train_s": times},
                                         indent=1, default=float))
     if not args.no_scaling and "seq2seq" in rows:
-        _scaling(train_records, tests, gts, work, args, rows["seq2seq"]["all verbs"]["ade"], rows)
+        _scaling(train_records, val, tests, gts, work, args, rows["seq2seq"]["all verbs"]["ade"], rows)
     print(f"total {time.perf_counter() - t0:.0f} s")
     if failed:
         raise SystemExit(f"families that failed: {failed}")

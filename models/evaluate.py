@@ -28,6 +28,22 @@ def table3_row(preds: list[np.ndarray | None], gts: list[np.ndarray], records: l
             "n": rep["n"], "n_malformed": rep["n_invalid"]}
 
 
+def relative_to_still(preds: list[np.ndarray | None], gts: list[np.ndarray]) -> float:
+    """ADE / "still"'s ADE + GD / "still"'s GD: position and rotation weighed alike, as a validation score.
+
+    "Still" predicts the first pose for every step (:class:`~egotraj_models.baselines.StillBaseline`); a term
+    whose "still" figure is 0 (no motion of that kind in ``gts``) is left out. 0 is a perfect model, 2 (or 1)
+    one no better than "still". ``preds``, ``gts``: (T, 6) ``[x, y, z, roll, pitch, yaw]``.
+    """
+    still = [np.concatenate([np.repeat(g[:1, :3], len(g), 0), np.zeros((len(g), 3))], 1) for g in gts]
+    score = 0.0
+    for fn in (metrics.ade, lambda p, g: metrics.geodesic_distance(p, g, rotation="rpy")):
+        ref = fn(still, gts)
+        if ref > 1e-9:
+            score += fn(preds, gts) / ref
+    return float(score)
+
+
 def table5_row(samples: list[list[np.ndarray | None]], gts: list[np.ndarray], ns=(1, 3, 10)) -> dict:
     """Best-of-N ADE / FDE (min over the first N samples of each instance)."""
     out = {}

@@ -153,22 +153,28 @@ class Seq2SeqRunner:
 
 
 def train_seq2seq(recipe, train_records, val_records, out: Path) -> Path:
-    """Train the baseline ``recipe.model`` (seq2seq or usst) on the Trainer; keep the best validation ADE (greedy).
+    """Train the baseline ``recipe.model`` (seq2seq or usst) on the Trainer; keep the best on validation.
+
+    The kept epoch has the lowest :func:`~egotraj_models.evaluate.relative_to_still` of its greedy predictions
+    (ADE and GD, each relative to "object stays still"; ADE alone would ignore how rotation takes turn).
 
     ``recipe.extra["config"]``: fields of the model's config (``Seq2SeqConfig`` / ``USSTConfig``).
     """
+    from egotraj_models.evaluate import relative_to_still
     from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
 
-    from egotraj_data import metrics
+    from egotraj_data.geometry import pose_6d
 
     runner = Seq2SeqRunner.new(train_records, recipe.max_steps_traj, recipe.model, **recipe.extra.get("config", {}))
     items = runner.items(train_records)
 
-    def val_ade() -> float:
-        preds = [p[0] for p in runner.predict(val_records)]
-        return metrics.ade(preds, [r["positions"][: recipe.max_steps_traj] for r in val_records])
+    T = recipe.max_steps_traj
+    gts = [pose_6d(r["positions"][:T], r["rotvecs"][:T]) for r in val_records]
 
-    best = keep_best(val_ade, lambda: runner.save(out), out, "val_ade")
+    def val_score() -> float:  # position and rotation alike: rotation takes hardly move the centroid
+        return relative_to_still([p[0] for p in runner.predict(val_records)], gts)
+
+    best = keep_best(val_score, lambda: runner.save(out), out, "val_vs_still")
     groups = param_groups(runner.model, lambda name: False, recipe.lr_llm, recipe.lr_other, recipe.weight_decay)
     _trainer(runner.model, recipe, _ListDataset(items), Seq2SeqRunner.collate, groups, [best]).train()
     best.write()

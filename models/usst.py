@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import torch
+from egotraj_models.so3 import so3_exp, so3_log
 from torch import nn
 
 
@@ -41,27 +42,6 @@ class USSTConfig:
     rot_scale: float = 0.1
     mse_weight: float = 1.0
     text: bool = False
-
-
-def _so3_exp(w: torch.Tensor) -> torch.Tensor:
-    """(..., 3) rotation vectors -> (..., 3, 3) matrices (Rodrigues, stable near zero)."""
-    theta = w.norm(dim=-1, keepdim=True).clamp(min=1e-8)
-    k = w / theta
-    K = torch.zeros((*w.shape[:-1], 3, 3), dtype=w.dtype, device=w.device)
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
-    K = K - K.transpose(-1, -2)
-    s, c = torch.sin(theta)[..., None], torch.cos(theta)[..., None]
-    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(K)
-    return eye + s * K + (1 - c) * (K @ K)
-
-
-def so3_log(R: torch.Tensor) -> torch.Tensor:
-    """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (angles below pi - 1e-3)."""
-    cos = ((R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1 + 1e-6, 1 - 1e-6)
-    theta = torch.acos(cos)
-    v = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
-    scale = torch.where(theta > 1e-4, theta / (2 * torch.sin(theta)), 0.5 + theta**2 / 12)
-    return v * scale[..., None]
 
 
 def velocities(positions: torch.Tensor, rotations: torch.Tensor) -> torch.Tensor:
@@ -136,7 +116,7 @@ class USST(nn.Module):
         pos = torch.cat([p0[:, None], p0[:, None] + v[..., :3].cumsum(1)], 1)
         R = [torch.eye(3, device=v.device).expand(len(v), 3, 3)]
         for t in range(steps - 1):
-            R.append(_so3_exp(v[:, t, 3:]) @ R[-1])
+            R.append(so3_exp(v[:, t, 3:]) @ R[-1])
         return pos, torch.stack(R, 1)
 
     def config_dict(self) -> dict:

@@ -110,3 +110,66 @@ def test_a_checkpoint_from_before_the_6d_default_reads_rpy(recs, tmp_path):
     again = Seq2SeqRunner.load(tmp_path)
     assert again.cfg.rotation == "rpy"
     np.testing.assert_allclose(again.predict(recs[:2])[0][0], runner.predict(recs[:2])[0][0], atol=1e-6)
+
+
+def _turns(n_steps: int, axis, rate: float):
+    """(n_steps, 3) positions at rest and rotvecs of a steady turn about ``axis`` at ``rate`` rad a step."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.tile([0.0, 0.0, 0.6], (n_steps, 1)), np.arange(n_steps)[:, None] * rate * a
+
+
+def test_tangent_steps_stay_rotations_and_the_loss_reads_them_from_the_features():
+    from egotraj_models import so3
+
+    torch.manual_seed(0)
+    m = Seq2SeqTrajectory(Seq2SeqConfig(text_dim=4, hidden=32, layers=1, heads=2, max_steps=8)).eval()
+    assert m.cfg.rotation == "tangent"
+    g = m.generate(torch.randn(3, 4), torch.rand(3, 3, 64, 64), torch.tensor([[0.5] * 3 + [1, .5, .5, .5, 1, .5]] * 3), 8,
+                   sample=True)
+    c0, c1 = g[..., 3:6] * 2 - 1, g[..., 6:9] * 2 - 1  # the 6D features of each step are a rotation's columns
+    torch.testing.assert_close(c0.norm(dim=-1), torch.ones(3, 8), atol=1e-5, rtol=0)
+    torch.testing.assert_close((c0 * c1).sum(-1), torch.zeros(3, 8), atol=1e-5, rtol=0)
+    pos, rv = _turns(6, [0, 1, 1], 0.2)
+    cfg = m.cfg
+    poses = torch.tensor(pose_features(pos, rv, cfg))[None]
+    R = so3.so3_exp(torch.tensor(rv, dtype=torch.float32))[None]
+    args = (torch.randn(1, 4), torch.rand(1, 3, 64, 64), poses)
+    torch.testing.assert_close(m(*args, rotations=R)["loss"], m(*args)["loss"], atol=1e-4, rtol=0)
+
+
+def test_tangent_steps_learn_the_turn_the_description_decides():
+    """Two descriptions, two turns (about up at 0.15 rad a step; about x the other way): greedy decoding follows."""
+    from egotraj_data.geometry import geodesic_angle, rotvec_to_matrix
+
+    torch.manual_seed(0)
+    cfg = Seq2SeqConfig(text_dim=2, hidden=32, layers=1, heads=2, max_steps=12, image_size=16)
+    m = Seq2SeqTrajectory(cfg)
+    turns = [_turns(12, [0, 0, 1], 0.15), _turns(12, [1, 0, 0], -0.15)]
+    poses = torch.tensor(np.stack([pose_features(p, r, cfg) for p, r in turns]))
+    text, image = torch.eye(2), torch.zeros(2, 3, 16, 16)
+    opt = torch.optim.Adam(m.parameters(), lr=5e-3)
+    m.train()
+    for _ in range(200):
+        opt.zero_grad()
+        m(text, image, poses)["loss"].backward()
+        opt.step()
+    m.eval()
+    out = m.generate(text, image, poses[:, 0], 12).numpy()
+    for k, (_, rv) in enumerate(turns):
+        _, got = features_to_pose(out[k], cfg)
+        err = geodesic_angle(rotvec_to_matrix(got), rotvec_to_matrix(rv))
+        still = np.linalg.norm(rv, axis=1)
+        assert err.mean() < 0.15 * still.mean(), (k, np.degrees(err).round(1))
+
+
+def test_validation_score_weighs_position_and_rotation_against_still(recs):
+    from egotraj_models.cli import ground_truth
+    from egotraj_models.evaluate import relative_to_still
+
+    gts = ground_truth(recs, 20)
+    still = [StillBaseline().predict(g[0, :3], len(g)) for g in gts]
+    assert relative_to_still(gts, gts) == pytest.approx(0.0, abs=1e-6)
+    assert relative_to_still(still, gts) == pytest.approx(2.0)
+    flat = [np.concatenate([g[:, :3], np.zeros((len(g), 3))], 1) for g in gts]  # no rotation anywhere
+    assert relative_to_still(still, flat) == pytest.approx(1.0)
+    assert relative_to_still(flat, gts) == pytest.approx(1.0, abs=1e-6)  # right positions, "still" rotations

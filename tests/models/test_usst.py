@@ -7,13 +7,14 @@ import pytest
 
 torch = pytest.importorskip("torch", reason="install egotraj[models]")
 
-from egotraj_models.usst import USST, USSTConfig, _so3_exp, so3_log, velocities  # noqa: E402
+from egotraj_models.so3 import so3_exp, so3_log  # noqa: E402
+from egotraj_models.usst import USST, USSTConfig, velocities  # noqa: E402
 
 
 def test_so3_exp_and_log_are_inverse(rng):
     w = torch.tensor(rng.normal(0, 0.8, (50, 3)))
-    torch.testing.assert_close(so3_log(_so3_exp(w)), w, atol=1e-6, rtol=0)
-    R = _so3_exp(w)
+    torch.testing.assert_close(so3_log(so3_exp(w)), w, atol=1e-6, rtol=0)
+    R = so3_exp(w)
     torch.testing.assert_close(R @ R.transpose(-1, -2), torch.eye(3, dtype=R.dtype).expand_as(R), atol=1e-9, rtol=0)
 
 
