@@ -84,11 +84,8 @@ def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np
     X, obs = X0[sel], uv[sel]
     to_cam = np.linalg.inv(pose_t)
 
-    def turned(phi):
-        return turn(M, symmetry, phi)
-
     def errors(phi):
-        return np.nan_to_num(_track_errors(to_cam @ turned(phi), X, obs, K), nan=1e3)
+        return np.nan_to_num(_track_errors(to_cam @ turn(M, symmetry, phi), X, obs, K), nan=1e3)
 
     def cost(phi):
         e = errors(phi)
@@ -99,7 +96,7 @@ def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np
     best = minimize_scalar(cost, bounds=(best - np.radians(1), best + np.radians(1)), method="bounded").x
     c0, c1 = cost(0.0), cost(best)
     if c1 < 0.7 * c0 and np.median(errors(best)) < np.median(errors(0.0)) - 0.5:
-        return turned(best)
+        return turn(M, symmetry, best)
     return M
 
 
