@@ -120,8 +120,16 @@ def _table(tests, preds_by_model, gts, title_rows):
     return rows
 
 
+def _verb_gd(preds, gts, records, verb: str) -> float:
+    """GD (rad) of ``preds`` over the records whose motion is ``verb``."""
+    from egotraj_models.evaluate import table3_row
+
+    idx = [i for i, r in enumerate(records) if r["motion"] == verb]
+    return table3_row([preds[i] for i in idx], [gts[i] for i in idx], [records[i] for i in idx])["gd"]
+
+
 def _families(tests, preds_by_model, gts):
-    from egotraj_models.evaluate import VERB_FAMILIES, by_family, table3_row
+    from egotraj_models.evaluate import VERB_FAMILIES, by_family
 
     print("\nper verb family (both test sets pooled): ADE m / GD rad (GD / still)")
     pooled = [r for t in tests for r in tests[t]]
@@ -138,14 +146,12 @@ def _families(tests, preds_by_model, gts):
     verbs = sorted({r["motion"] for r in pooled})
     print("\nper verb: GD rad (GD / still)")
     print(f"{'model':<26}" + "".join(f"{v:>16}" for v in verbs))
+    flat_still = [p for t in tests for p in preds_by_model["still"][t]]
     for name, per in preds_by_model.items():
         flat = [p for t in tests for p in per[t]]
         cells = []
         for v in verbs:
-            idx = [i for i, r in enumerate(pooled) if r["motion"] == v]
-            gd = table3_row([flat[i] for i in idx], [pg[i] for i in idx], [pooled[i] for i in idx])["gd"]
-            ref = table3_row([preds_by_model["still"][t][j] for t in tests for j in range(len(tests[t]))
-                              if tests[t][j]["motion"] == v], [pg[i] for i in idx], [pooled[i] for i in idx])["gd"]
+            gd, ref = _verb_gd(flat, pg, pooled, v), _verb_gd(flat_still, pg, pooled, v)
             cells.append(f"{gd:.3f} ({gd / ref:.2f})" if ref > 1e-6 else f"{gd:.3f}")
         print(f"{name:<26}" + "".join(f"{c:>16}" for c in cells))
     return out
@@ -257,11 +263,9 @@ def main() -> None:
               f"{s['rotation']['gd'] / rows['still']['rotation']['gd']:.2f} x (target <= 0.8)")
         rot = tests["rotation"]
         for verb in ROTATION_VERBS:
-            idx = [i for i, r in enumerate(rot) if r["motion"] == verb]
-            sub = [rot[i] for i in idx]
-            gd = {m: table3_row([preds[m]["rotation"][i] for i in idx], [gts["rotation"][i] for i in idx], sub)["gd"]
-                  for m in ("seq2seq", "still")}
-            print(f"  {verb} ({len(idx)} takes): GD {gd['seq2seq']:.3f} vs still {gd['still']:.3f}: "
+            gd = {m: _verb_gd(preds[m]["rotation"], gts["rotation"], rot, verb) for m in ("seq2seq", "still")}
+            n = sum(r["motion"] == verb for r in rot)
+            print(f"  {verb} ({n} takes): GD {gd['seq2seq']:.3f} vs still {gd['still']:.3f}: "
                   f"{gd['seq2seq'] / gd['still']:.2f} x (target <= 0.8)")
     if args.json:
         args.json.write_text(json.dumps({"table3": rows, "families": fam_rows, "pairs": pairs, "train_s": times},

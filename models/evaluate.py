@@ -35,7 +35,9 @@ def relative_to_still(preds: list[np.ndarray | None], gts: list[np.ndarray]) -> 
     whose "still" figure is 0 (no motion of that kind in ``gts``) is left out. 0 is a perfect model, 2 (or 1)
     one no better than "still". ``preds``, ``gts``: (T, 6) ``[x, y, z, roll, pitch, yaw]``.
     """
-    still = [np.concatenate([np.repeat(g[:1, :3], len(g), 0), np.zeros((len(g), 3))], 1) for g in gts]
+    from egotraj_models.baselines import StillBaseline
+
+    still = [StillBaseline().predict(g[0, :3], len(g)) for g in gts]
     score = 0.0
     for fn in (metrics.ade, lambda p, g: metrics.geodesic_distance(p, g, rotation="rpy")):
         ref = fn(still, gts)

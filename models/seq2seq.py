@@ -96,6 +96,11 @@ def features_to_pose(f: np.ndarray, cfg: Seq2SeqConfig) -> tuple[np.ndarray, np.
     return pos, convert_rotation(rpy, "rpy", "rotvec")
 
 
+def _rotation_features(R: torch.Tensor) -> torch.Tensor:
+    """(..., 6) rotation features in [0, 1] of (..., 3, 3) rotations (the 6D form, as :func:`pose_features`)."""
+    return (so3.matrix_to_six_d(R) + 1) / 2
+
+
 #: "tangent": the rotation error (rad) times this is comparable to a 6D feature's change (a column's is theta / 2)
 ROT_UNIT = 0.5
 
@@ -145,7 +150,7 @@ class Seq2SeqTrajectory(nn.Module):
             return self._step(inputs, raw), log_std, None
         pos = self._step(inputs[..., :3], raw[..., :3])
         R = so3.so3_exp(self.cfg.rot_step * torch.tanh(raw[..., 3:])) @ so3.six_d_to_matrix(inputs[..., 3:] * 2 - 1)
-        return torch.cat([pos, (so3.matrix_to_six_d(R) + 1) / 2], -1), log_std, R
+        return torch.cat([pos, _rotation_features(R)], -1), log_std, R
 
     def _loss(self, mean, log_std, R, target, R_target):
         """(B, L) per-step loss: Gaussian NLL, ``mse_weight`` x squared error, ``rot_weight`` x geodesic angle.
@@ -190,7 +195,7 @@ class Seq2SeqTrajectory(nn.Module):
                     nxt = (nxt + noise).clamp(0, 1)
                 else:
                     R_s = so3.so3_exp(noise[:, 3:] / ROT_UNIT) @ R[:, -1]
-                    nxt = torch.cat([(nxt[:, :3] + noise[:, :3]).clamp(0, 1), (so3.matrix_to_six_d(R_s) + 1) / 2], -1)
+                    nxt = torch.cat([(nxt[:, :3] + noise[:, :3]).clamp(0, 1), _rotation_features(R_s)], -1)
             seq.append(nxt)
         return torch.stack(seq, 1)
 

@@ -160,16 +160,14 @@ def train_seq2seq(recipe, train_records, val_records, out: Path) -> Path:
 
     ``recipe.extra["config"]``: fields of the model's config (``Seq2SeqConfig`` / ``USSTConfig``).
     """
+    from egotraj_models.cli import ground_truth
     from egotraj_models.evaluate import relative_to_still
     from egotraj_models.train import _ListDataset, _trainer, keep_best, param_groups
-
-    from egotraj_data.geometry import pose_6d
 
     runner = Seq2SeqRunner.new(train_records, recipe.max_steps_traj, recipe.model, **recipe.extra.get("config", {}))
     items = runner.items(train_records)
 
-    T = recipe.max_steps_traj
-    gts = [pose_6d(r["positions"][:T], r["rotvecs"][:T]) for r in val_records]
+    gts = ground_truth(val_records, recipe.max_steps_traj)
 
     def val_score() -> float:  # position and rotation alike: rotation takes hardly move the centroid
         return relative_to_still([p[0] for p in runner.predict(val_records)], gts)

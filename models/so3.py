@@ -22,11 +22,16 @@ def so3_exp(w: torch.Tensor) -> torch.Tensor:
     return eye + s * K + (1 - c) * (K @ K)
 
 
+def _vee_of_skew_part(R: torch.Tensor) -> torch.Tensor:
+    """(..., 3): the vector of ``R - R^T`` (2 sin(theta) times the axis, for a rotation)."""
+    return torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+
+
 def so3_log(R: torch.Tensor) -> torch.Tensor:
     """(..., 3, 3) rotation matrices -> (..., 3) rotation vectors (angles below pi - 1e-3)."""
     cos = ((R.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1 + 1e-6, 1 - 1e-6)
     theta = torch.acos(cos)
-    v = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    v = _vee_of_skew_part(R)
     scale = torch.where(theta > 1e-4, theta / (2 * torch.sin(theta)), 0.5 + theta**2 / 12)
     return v * scale[..., None]
 
@@ -48,5 +53,5 @@ def geodesic(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
     """(...) angle in radians between (..., 3, 3) rotations, by atan2 (finite gradients at 0 and pi)."""
     D = R_a.transpose(-1, -2) @ R_b
     cos = (D.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
-    v = torch.stack([D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]], -1)
+    v = _vee_of_skew_part(D)
     return torch.atan2(((v**2).sum(-1) + 1e-10).sqrt() / 2, cos)

@@ -43,7 +43,6 @@ def make_cloud(points: np.ndarray, colors: np.ndarray | None = None, *, voxel: f
     return pc
 
 
-
 def off_surface(depth: np.ndarray, mask: np.ndarray, *, window: int = 5, rel: float = 0.1) -> np.ndarray:
     """(H, W) bool: mask pixels whose depth is off the surface their mask neighbours agree on.
 

@@ -38,7 +38,7 @@ class Symmetry:
             raise ValueError(f"symmetry quality must be one of {QUALITIES}, got {self.quality!r}")
 
 
-def _basis(a: np.ndarray) -> np.ndarray:
+def perpendicular_basis(a: np.ndarray) -> np.ndarray:
     """(2, 3) orthonormal vectors spanning the plane normal to unit ``a``."""
     t = np.array([1.0, 0, 0]) if abs(a[0]) < 0.9 else np.array([0, 1.0, 0])
     u = np.cross(a, t)
@@ -66,7 +66,7 @@ def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray,
     if side.sum() < 30:
         return float("inf"), 0.0, points.mean(0)
     ws, ps = w[side] / nw[side, None], points[side]
-    B = _basis(axis)
+    B = perpendicular_basis(axis)
     c0 = ps.mean(0)
     A, b = ws @ B.T, np.einsum("ij,ij->i", ws, ps - c0)
     wt = np.ones(len(b))
@@ -97,7 +97,7 @@ def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | No
     out = list(np.linalg.eigh(normals.T @ normals)[1].T)
     if normal is not None:
         n = np.asarray(normal, float) / np.linalg.norm(normal)
-        B = _basis(n)
+        B = perpendicular_basis(n)
         out.append(n)
         for tilt in np.radians([10, 20, 30]):
             for az in np.linspace(0, 2 * np.pi, 8, endpoint=False):

@@ -11,6 +11,7 @@ Frames: first-frame camera coordinates (OpenCV axes, metres); poses ``T_first_fr
 from __future__ import annotations
 
 import numpy as np
+from egotraj_builders.stages.symmetry import perpendicular_basis
 
 from egotraj_data import geometry
 from egotraj_data.geometry import transform_points
@@ -146,9 +147,7 @@ def revolved_surface(points: np.ndarray, symmetry, *, bin_m: float = 0.004, step
     if np.median(np.abs(r - np.interp(h, hb, rb))) > max_misfit * np.median(rb):
         return np.zeros((0, 3)), np.zeros((0, 3))
     slope = np.gradient(rb, hb)
-    u = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
+    u, v = perpendicular_basis(a)
     phi = np.radians(np.arange(0.0, 360.0, step_deg))
     ring = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v  # (A, 3) radial directions
     X = p + hb[None, :, None] * a + rb[None, :, None] * ring[:, None, :]
