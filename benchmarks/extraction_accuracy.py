@@ -14,7 +14,9 @@ Protocols (seeds disjoint):
   held-out noise family (``synthetic/noise.py``). No method choice may be made on it: report it as it comes.
 
 Symmetric objects (cans, bottles, bowls): GD is also split into the part about the object's symmetry axis
-(unobservable from shape; only texture shows it) and the rest.
+(unobservable from shape; only texture shows it) and the rest ("GD obs"), and the position error is also taken
+at the object's axis ("ADE obs"): the trajectory's point, the centroid of the first frame's visible points, lies
+off the axis, so an error in that turn moves it.
 
 Run: ``python benchmarks/extraction_accuracy.py --protocol heldout --clips 20 --levels 0 0.01 0.02 0.05
 --jobs 2 --workdir /tmp/acc``; per-run results are cached in the workdir, so a stopped run resumes.
@@ -46,7 +48,7 @@ from tqdm import tqdm
 from egotraj_data import geometry as G
 
 FIRST_SEED = {"tuning": 0, "heldout": 1000}
-KEYS = ("ade_cm", "fde_cm", "gd_deg", "gd_obs_deg", "cam_rot_deg", "cam_trans_cm")
+KEYS = ("ade_cm", "ade_obs_cm", "fde_cm", "first_cm", "gd_deg", "gd_obs_deg", "cam_rot_deg", "cam_trans_cm")
 
 
 def twist_swing_deg(R_est: np.ndarray, R_gt: np.ndarray, axis0: np.ndarray) -> tuple[float, float]:
@@ -76,7 +78,26 @@ def errors(res, gt) -> dict:
            "cam_rot_deg": np.degrees(cr.mean()), "cam_trans_cm": 100 * ct.mean()}
     if gt.get("symmetric"):
         out["gd_about_axis_deg"], out["gd_off_axis_deg"] = twist_swing_deg(R_est, R_gt, np.asarray(gt["symmetry_axis"]))
+        out["ade_axis_cm"] = 100 * axis_point_errors(res.positions, R_est, gt).mean()
     return {k: float(v) for k, v in out.items()}
+
+
+def axis_point_errors(positions: np.ndarray, R_est: np.ndarray, gt: dict) -> np.ndarray:
+    """(T,) metres: position error of the point of a symmetric object's axis nearest the first-frame centroid.
+
+    A turn about the axis moves the centroid of the visible points (off the axis, towards the camera) but not
+    the axis, so this is the position error with the unobservable turn's share left out. Both motions are
+    taken as ``p(t) = M(t) c0``: ``M(t) a0 = p(t) + R(t) (a0 - c0)``.
+    """
+    cam0, obj0 = np.asarray(gt["T_world_camera"][0]), np.asarray(gt["T_world_object"][0])
+    origin = (np.linalg.inv(cam0) @ obj0)[:3, 3]  # the object's frame origin, on its axis (first-frame camera)
+    axis = np.asarray(gt["symmetry_axis"]) / np.linalg.norm(gt["symmetry_axis"])
+    c0 = np.asarray(gt["positions"][0])
+    a0 = origin + axis * float(axis @ (c0 - origin))
+    R_gt = G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))
+    est = positions + R_est @ (a0 - c0)
+    true = np.asarray(gt["positions"]) + R_gt @ (a0 - c0)
+    return np.linalg.norm(est - true, axis=1)
 
 
 def run_one(job: tuple) -> dict:
@@ -84,24 +105,29 @@ def run_one(job: tuple) -> dict:
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)  # one core, and deterministic (threaded reductions are not)
-    work, protocol, seed, size, level, mode, preset, extra = job
+    work, protocol, seed, size, level, mode, preset, extra, lead_in = job
     tag = hashlib.sha256(json.dumps(extra, sort_keys=True).encode()).hexdigest()[:8] if extra else ""
-    cache = Path(work) / "runs" / f"{protocol}-{seed}-{level:g}-{mode}-{preset}{tag and '-' + tag}.json"
+    lead = f"-lead{lead_in:g}" if lead_in else ""
+    cache = Path(work) / "runs" / f"{protocol}-{seed}-{level:g}-{mode}-{preset}{lead}{tag and '-' + tag}.json"
     if cache.exists():
         return json.loads(cache.read_text())
-    d = Path(work) / f"{protocol}-clip{seed}"
+    d = Path(work) / f"{protocol}-clip{seed}{lead}"
     if not (d / "ground_truth.json").exists():
-        write_clip(d, seed, TakeConfig(width=size, height=size, scene=protocol), progress=False)
+        write_clip(d, seed, TakeConfig(width=size, height=size, scene=protocol), lead_in_s=lead_in, source_frames=True,
+                   progress=False)
     gt = json.loads((d / "ground_truth.json").read_text())
     clip = read_clip(d)
     family = "heldout" if protocol == "heldout" else "tuning"
     over = {**extra, "depth": {"backend": "oracle", "params": {"noise_level": level, "seed": seed, "family": family}}}
     if mode == "given":
         clip = replace(clip, T_world_camera=np.asarray(gt["camera_poses"]))
+        if clip.lead_in is not None:  # the lead-in's true poses, in the same (first action frame's) world
+            clip = replace(clip, lead_in=replace(clip.lead_in, T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
         over["camera"] = {"backend": "given"}
     t0 = time.perf_counter()
     res = extract(clip, load_config(preset, over))
-    row = {"seed": seed, "verb": gt["verb"], "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")),
+    sc = res.quality.get("object_scale") or {}
+    row = {"seed": seed, "verb": gt["verb"], "object_scale": sc.get("scale"), "object_scale_reason": sc.get("reason"), "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")),
            "s_per_frame": (time.perf_counter() - t0) / clip.n_frames, "n_frames": clip.n_frames,
            "kept": res.positions is not None and res.dropped is None,
            "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
@@ -117,7 +143,8 @@ def run_one(job: tuple) -> dict:
 
 def summarise(rs: list[dict]) -> dict:
     """Mean and worst clip over the kept clips, the yield, and the symmetric clips' split."""
-    ok = [{**r, "gd_obs_deg": r.get("gd_off_axis_deg", r.get("gd_deg"))} for r in rs if r["kept"]]
+    ok = [{**r, "gd_obs_deg": r.get("gd_off_axis_deg", r.get("gd_deg")), "ade_obs_cm": r.get("ade_axis_cm", r.get("ade_cm"))}
+          for r in rs if r["kept"]]
     out = {"yield": f"{len(ok)}/{len(rs)}", "s_per_frame": float(np.mean([r["s_per_frame"] for r in rs]))}
     for k in KEYS:
         v = [r[k] for r in ok]
@@ -130,7 +157,9 @@ def summarise(rs: list[dict]) -> dict:
     if sym:
         out["symmetric"] = {"n": len(sym), "gd_deg": float(np.mean([r["gd_deg"] for r in sym])),
                             "about_axis_deg": float(np.mean([r["gd_about_axis_deg"] for r in sym])),
-                            "off_axis_deg": float(np.mean([r["gd_off_axis_deg"] for r in sym]))}
+                            "off_axis_deg": float(np.mean([r["gd_off_axis_deg"] for r in sym])),
+                            "ade_cm": float(np.mean([r["ade_cm"] for r in sym])),
+                            "ade_axis_cm": float(np.mean([r["ade_axis_cm"] for r in sym]))}
     return out
 
 
@@ -156,6 +185,8 @@ def main() -> None:
     ap.add_argument("--levels", type=float, nargs="+", default=[0.0, 0.02], help="depth error levels (0.02 = 2 %%)")
     ap.add_argument("--modes", nargs="+", choices=("given", "registration"), default=["given", "registration"])
     ap.add_argument("--preset", default="egotraj")
+    ap.add_argument("--lead-in", type=float, default=0.5, help="seconds of frames before the action, the object at "
+                    "rest (the object's own depth scale is measured there with given cameras); 0: none")
     ap.add_argument("--jobs", type=int, default=1, help="processes, one core each")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=None)
@@ -164,7 +195,7 @@ def main() -> None:
     seeds = args.seeds or list(range(FIRST_SEED[args.protocol], FIRST_SEED[args.protocol] + args.clips))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
-    jobs = [(str(work), args.protocol, s, args.size, lv, m, args.preset, args.override) for s in seeds
+    jobs = [(str(work), args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in) for s in seeds
             for lv in args.levels for m in args.modes]
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(tqdm(pool.map(run_one, jobs), total=len(jobs), desc="extract"))
@@ -173,10 +204,12 @@ def main() -> None:
         rows.setdefault((job[4], job[5]), []).append(r)
     label = "held out (no method choice made on these)" if args.protocol == "heldout" else "tuning seeds"
     print(f"{args.protocol}: {len(seeds)} clips (seeds {_ranges(seeds)}, {label}) at {args.size}², preset "
-          f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, one core per run; "
+          f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, lead-in {args.lead_in:g} s, "
+          "one core per run; "
           "mean / worst clip over the clips curation keeps")
-    print("GD obs: GD with a symmetric object's turn about its axis left out (the part its shape shows)")
-    print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>12}{'FDE cm':>12}{'GD deg':>12}{'GD obs':>12}{'cam deg':>12}"
+    print("GD obs: GD with a symmetric object's turn about its axis left out (the part its shape shows); ADE obs: "
+          "a symmetric object's position error taken at its axis (which that turn does not move)")
+    print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>12}{'ADE obs':>12}{'FDE cm':>12}{'first cm':>12}{'GD deg':>12}{'GD obs':>12}{'cam deg':>12}"
           f"{'cam cm':>12}{'s/frame':>9}{'yield':>8}")
     out = {}
     for (level, mode), rs in sorted(rows.items()):
@@ -189,7 +222,8 @@ def main() -> None:
             m = s["marked"]
             print(f"{'':<24}symmetric objects ({y['n']}): GD {y['gd_deg']:.2f}, of it about the axis "
                   f"{y['about_axis_deg']:.2f} (unobservable from shape), off it {y['off_axis_deg']:.2f}; "
-                  f"quality field marks {m['symmetric']} of them (misses {m['missed']}) and {m['other']} others")
+                  f"quality field marks {m['symmetric']} of them (misses {m['missed']}) and {m['other']} others; ADE "
+                  f"{y['ade_cm']:.2f} cm, at the axis {y['ade_axis_cm']:.2f}")
         out[f"{depth}/{mode}"] = {"summary": s, "clips": rs}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))

@@ -93,6 +93,10 @@ class Clip:
         key: the sample key the clip becomes (``egotraj_data`` key rules), when it comes from a build.
         take: the take (Ego-Exo4D take uid, HOT3D sequence) the clip is cut from.
         truth: synthetic ground truth (oracle backends only).
+        lead_in: the frames just before the action's span, when kept (``PipelineConfig.lead_in_s``, or a
+            clip directory's ``lead_in_frames``): the object is at rest there while the head moves, which
+            makes the object's own depth scale observable (``stages/object_scale.py``). Same source, clock
+            and world frame; no mask, no lead-in of its own.
     """
 
     rgb: np.ndarray
@@ -114,6 +118,7 @@ class Clip:
     key: str | None = None
     take: str | None = None
     truth: Truth | None = field(default=None, repr=False)
+    lead_in: Clip | None = field(default=None, repr=False)
 
     @classmethod
     def from_frames(cls, rgb: np.ndarray, K: np.ndarray, *, fps: float = 20.0, **kw) -> Clip:
@@ -156,7 +161,7 @@ class Clip:
         """The clip restricted to frames ``idx`` (indices into it, increasing).
 
         The first-frame mask is the selection's first frame's when per-frame masks are known, and is kept
-        only when the selection starts at frame 0 otherwise.
+        only when the selection starts at frame 0 otherwise; so is the lead-in.
         """
         idx = np.asarray(idx, dtype=np.int64)
         if idx.ndim != 1 or not len(idx) or np.any(np.diff(idx) <= 0):
@@ -169,13 +174,56 @@ class Clip:
 
         return replace(self, rgb=self.rgb[idx], times=self.times[idx], frames=self.frames[idx], depth=cut(self.depth),
                        mask=mask, masks=masks, T_world_camera=cut(self.T_world_camera),
-                       T_world_object=cut(self.T_world_object),
+                       T_world_object=cut(self.T_world_object), lead_in=self.lead_in if idx[0] == 0 else None,
                        truth=None if self.truth is None else self.truth.select(idx))
 
-    def in_span(self, start_s: float, end_s: float, *, tol: float = 1e-6) -> Clip:
-        """The frames whose time lies in ``[start_s, end_s]``; at least 2 of them, else ValueError."""
+    def in_span(self, start_s: float, end_s: float, *, lead_in_s: float = 0.0, tol: float = 1e-6) -> Clip:
+        """The frames whose time lies in ``[start_s, end_s]``; at least 2 of them, else ValueError.
+
+        With ``lead_in_s > 0`` the frames in ``[start_s - lead_in_s, start_s)`` become the result's
+        :attr:`lead_in` (none there: the clip's own lead-in where the span starts at its first frame).
+        """
         sel = np.flatnonzero((self.times >= start_s - tol) & (self.times <= end_s + tol))
         if len(sel) < 2:
             raise ValueError(f"span [{start_s:.2f}, {end_s:.2f}] s holds {len(sel)} frame(s) of the clip "
                              f"[{self.times[0]:.2f}, {self.times[-1]:.2f}] s; at least 2 are needed")
-        return self.select(sel)
+        out = self.select(sel)
+        lead = np.flatnonzero((self.times >= start_s - lead_in_s - tol) & (self.times < self.times[sel[0]] - tol))
+        if lead_in_s > 0 and len(lead):
+            out = replace(out, lead_in=replace(self.select(lead), mask=None, masks=None, lead_in=None))
+        return out
+
+    def split_lead_in(self, n: int) -> Clip:
+        """Frames ``n..`` as the clip and frames ``0..n-1`` as its :attr:`lead_in`.
+
+        The mask is kept as the first action frame's (a clip directory's ``mask.png`` with ``lead_in_frames``).
+        """
+        if not 0 < n <= self.n_frames - 2:
+            raise ValueError(f"lead_in_frames must leave at least 2 of the {self.n_frames} frames, got {n}")
+        mask = self.mask
+        out = replace(self.select(np.arange(n, self.n_frames)), mask=mask if self.masks is None else None)
+        if self.masks is not None:
+            out = replace(out, mask=self.masks[n])
+        lead = replace(self.select(np.arange(n)), mask=None, masks=None, lead_in=None)
+        return replace(out, lead_in=lead)
+
+    def with_lead_in(self) -> Clip:
+        """The lead-in and the clip as one clip (what a clip directory with ``lead_in_frames`` holds).
+
+        The mask stays the first action frame's; per-frame masks are dropped (the lead-in has none).
+        """
+        lead = self.lead_in
+        if lead is None:
+            return self
+
+        def join(a, b):
+            if a is None and b is None:
+                return None
+            if a is None or b is None:
+                raise ValueError("the lead-in and the clip must both have, or both lack, depth / poses")
+            return np.concatenate([a, b])
+
+        return replace(self, rgb=join(lead.rgb, self.rgb), times=join(lead.times, self.times),
+                       frames=join(lead.frames, self.frames), depth=join(lead.depth, self.depth), masks=None,
+                       T_world_camera=join(lead.T_world_camera, self.T_world_camera),
+                       T_world_object=join(lead.T_world_object, self.T_world_object), lead_in=None, truth=None)

@@ -6,9 +6,11 @@ Layout of ``CLIP_DIR``:
 - ``depth/000000.png`` (uint16 millimetres) or ``.npy`` (float32 metres), optional, one per frame;
 - ``intrinsics.json``: ``fx, fy, cx, cy, width, height`` (pixels, pinhole, undistorted);
 - ``meta.json``: ``fps`` (required, Hz), optional ``action``, ``object``, ``box`` / ``interaction_box``
-  ``[x1, y1, x2, y2]`` (pixels), ``timestamp`` (s), ``key`` (the sample key) and ``take``, and free
-  provenance keys (``source``, ``split``, ...);
-- ``mask.png``: first-frame object mask (non-zero = object), optional;
+  ``[x1, y1, x2, y2]`` (pixels), ``timestamp`` (s), ``key`` (the sample key) and ``take``,
+  ``lead_in_frames`` (the first N frames come before the action, the object at rest: the clip's lead-in,
+  ``Clip.lead_in``), and free provenance keys (``source``, ``split``, ...);
+- ``mask.png``: first-frame object mask (non-zero = object), optional; with ``lead_in_frames`` the mask of
+  the first action frame (frame N);
 - ``frames.json``: ``{"frames": [...], "times": [...]}``, each step's source frame index and time (s), optional
   (default ``0..T-1`` and ``i / fps``);
 - ``camera_poses.json``: (T, 4, 4) ``T_first_from_t``, metres, optional, read only when asked for
@@ -40,7 +42,7 @@ PRINCIPAL_POINT_SLACK = 0.25
 POSE_ROTATION_TOL = 1e-3
 POSE_MAX_TRANSLATION_M = 100.0
 _META_TYPES = {"fps": (int, float), "action": (str,), "object": (str,), "timestamp": (int, float),
-               "box": (list,), "interaction_box": (list,), "key": (str,), "take": (str,)}
+               "box": (list,), "interaction_box": (list,), "key": (str,), "take": (str,), "lead_in_frames": (int,)}
 
 
 def _read_json(path: Path, what: str):
@@ -211,11 +213,18 @@ def read_clip(root: str | Path, *, camera_poses: str | Path | None = None) -> Cl
     if obj is not None and poses is None:
         raise ClipError(f"{root / 'object_poses.json'}: object poses are in the first camera frame and need the "
                         f"camera poses too: pass --camera-poses {root / 'camera_poses.json'}")
-    return Clip(np.stack(rgb), K, times, frames, float(meta["fps"]), depth=depth, mask=mask, T_world_camera=poses,
+    clip = Clip(np.stack(rgb), K, times, frames, float(meta["fps"]), depth=depth, mask=mask, T_world_camera=poses,
                 T_world_object=obj, action=meta.get("action") or "", object_name=meta.get("object"),
                 timestamp=meta.get("timestamp"), box=_box(meta.get("box")),
                 interaction_box=_box(meta.get("interaction_box")), root=root, key=meta.get("key"),
                 take=meta.get("take"))
+    lead = meta.get("lead_in_frames") or 0
+    if lead:
+        if not 0 < lead <= n - 2:
+            raise ClipError(f"{root / 'meta.json'}: field 'lead_in_frames' = {lead} must be between 0 and {n - 2} "
+                            f"(the clip has {n} frames, the action at least 2)")
+        clip = clip.split_lead_in(lead)
+    return clip
 
 
 def _box(v) -> tuple[float, float, float, float] | None:
@@ -257,7 +266,9 @@ def _read_mask(path: Path, w: int, h: int) -> np.ndarray | None:
 def write_clip_dir(out: str | Path, clip: Clip, meta: dict | None = None, *, image_format: str = "png") -> Path:
     """Write ``clip`` in this contract (PNG frames are lossless, so a re-read gives the same pixels).
 
-    ``meta``: extra provenance keys for ``meta.json`` (the sample key, take, description, ...). Writes into a
+    ``meta``: extra provenance keys for ``meta.json`` (the sample key, take, description, ...). A lead-in is
+    written as the first frames (``lead_in_frames``); camera and object poses are then relative to its first
+    frame, as ``camera_poses.json`` always is to the directory's. Writes into a
     temporary sibling and renames it, so a half-written directory never takes the name.
     """
     import shutil
@@ -265,6 +276,8 @@ def write_clip_dir(out: str | Path, clip: Clip, meta: dict | None = None, *, ima
     from egotraj_builders.images import depth_png_bytes, jpeg_bytes, png_bytes
 
     out = Path(out)
+    lead = 0 if clip.lead_in is None else clip.lead_in.n_frames
+    clip = clip.with_lead_in()
     tmp = out.with_name(out.name + f".tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "rgb").mkdir(parents=True)
@@ -283,7 +296,8 @@ def write_clip_dir(out: str | Path, clip: Clip, meta: dict | None = None, *, ima
              "meta.json": {**(meta or {}), "fps": clip.fps, "action": clip.action, "object": clip.object_name,
                            "key": clip.key or (meta or {}).get("key"), "take": clip.take or (meta or {}).get("take"),
                            "timestamp": clip.timestamp, "box": None if clip.box is None else list(clip.box),
-                           "interaction_box": None if clip.interaction_box is None else list(clip.interaction_box)},
+                           "interaction_box": None if clip.interaction_box is None else list(clip.interaction_box),
+                           **({"lead_in_frames": lead} if lead else {})},
              "frames.json": {"frames": clip.frames.tolist(), "times": clip.times.tolist()}}
     if clip.camera_poses is not None:
         files["camera_poses.json"] = clip.camera_poses.tolist()

@@ -68,6 +68,9 @@ class PipelineConfig:
             depth smears along the silhouette, between the object and what is behind it: mask pixels whose
             depth is more than ``flying_rel`` (relative) off the median of the mask's depth in the
             ``flying_window`` x ``flying_window`` pixels around them. ``flying_rel: 0`` keeps every pixel.
+        lead_in_s: seconds before the localised span kept as the clip's lead-in (``Clip.lead_in``), where
+            the object is at rest: the calibration measures the object's own depth scale there when the
+            camera poses are metric. 0 keeps none.
     """
 
     describe: StageConfig = StageConfig("given")
@@ -84,6 +87,7 @@ class PipelineConfig:
     n_points: int = 8192
     flying_rel: float = 0.1
     flying_window: int = 5
+    lead_in_s: float = 0.5
 
     def stages(self) -> dict[str, StageConfig]:
         """Stage name -> its config, in run order."""
@@ -93,10 +97,11 @@ class PipelineConfig:
         """Check every stage's backend and parameters (``BackendNotFoundError`` / ``TypeError``); return self."""
         for stage, sc in self.stages().items():
             REGISTRIES[stage].check_params(sc.backend, sc.params)
-        if self.n_points < 1 or self.flying_window < 1 or self.dynamic_dilate_px < 0 or self.flying_rel < 0:
-            raise ValueError(f"{where}: n_points and flying_window must be >= 1, dynamic_dilate_px and flying_rel "
-                             f">= 0, got {self.n_points}, {self.flying_window}, {self.dynamic_dilate_px} and "
-                             f"{self.flying_rel}")
+        if (self.n_points < 1 or self.flying_window < 1 or self.dynamic_dilate_px < 0 or self.flying_rel < 0
+                or self.lead_in_s < 0):
+            raise ValueError(f"{where}: n_points and flying_window must be >= 1, dynamic_dilate_px, flying_rel and "
+                             f"lead_in_s >= 0, got {self.n_points}, {self.flying_window}, {self.dynamic_dilate_px}, "
+                             f"{self.flying_rel} and {self.lead_in_s}")
         return self
 
     def params_hash(self) -> str:

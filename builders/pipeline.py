@@ -127,7 +127,7 @@ def localize(clip: Clip, cfg: PipelineConfig, res: Extraction | None = None) -> 
     with _stage(res, "localize", cfg):
         start, end = _backend(cfg, "localize").localize(clip, desc)
         if (start, end) != (float(clip.times[0]), float(clip.times[-1])):
-            clip = clip.in_span(start, end)
+            clip = clip.in_span(start, end, lead_in_s=cfg.lead_in_s)
     return clip, res
 
 
@@ -175,7 +175,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
             dynamic |= seg.dynamic
         cam = _backend(cfg, "camera").estimate(clip, depth, dynamic, progress)
     with _stage(res, "calibrate", cfg):
-        depth, res.calibration = _backend(cfg, "calibrate").calibrate(clip, depth, cam, dynamic)
+        depth, res.calibration = _backend(cfg, "calibrate").calibrate(clip, depth, cam, dynamic, seg.mask)
     with _stage(res, "motion", cfg):
         pts0, rgb0 = object_cloud(clip, depth[0], seg.mask, flying_rel=cfg.flying_rel,
                                   flying_window=cfg.flying_window)
@@ -215,3 +215,5 @@ def _calibration_quality(res: Extraction) -> None:
     res.quality["depth_scale"] = res.calibration.scale  # "first", "plane", "photometric" or "none"
     if res.calibration.photometric is not None:  # the metric plane fit: pixels, frames, rel_sd, change
         res.quality["photometric_plane"] = res.calibration.photometric
+    if res.calibration.object_scale is not None:  # the object's own scale from the lead-in
+        res.quality["object_scale"] = res.calibration.object_scale

@@ -15,7 +15,7 @@ segment  ``segment(clip, object_name)``                               ``Segmenta
 depth    ``estimate(clip)``                                           (T, H, W) metres, NaN = none
 track    ``track(clip, mask, depth)``                                 ``Tracks``
 camera   ``estimate(clip, depth, dynamic, progress)``                 ``CameraMotion``
-calibrate ``calibrate(clip, depth, camera, dynamic)``                 ``(depth, PlaneCalibration or None)``
+calibrate ``calibrate(clip, depth, camera, dynamic, mask)``           ``(depth, PlaneCalibration or None)``
 motion   ``fit(clip, inputs)``                                        ``MotionFit``
 ======== ============================================================ =====================================
 

@@ -14,7 +14,7 @@ from egotraj_builders.stages.support_plane import _centroid, _huber_weights
 from egotraj_data.geometry import backproject_depth, backproject_pixels
 
 
-def _blurred(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def blurred_frames(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Blurred grey frames (T, H, W) float32 and their x / y derivatives (intensity per pixel)."""
     import cv2
 
@@ -41,29 +41,36 @@ def _table_pixels(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, fl
     return np.nonzero(on)
 
 
-def _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth):
-    """One Gauss-Newton step's ``(A, b, weighted RSS, pixels used)`` of the photometric plane fit at ``m = n / d``.
+def photometric_normal_equations(X0, dX0, I0, frames, grads, inv, K, moving=None, depth=None):
+    """One Gauss-Newton step's ``(A, b, weighted RSS, pixels used)`` of a photometric fit of static points.
 
-    ``r``: the table pixels' rays (z = 1) and ``I0`` their frame-0 intensities; ``grads``: the blurred frames
-    and their x / y derivatives by frame; ``inv``: ``T_t_from_first`` per frame. A pixel is skipped in a frame
-    where it leaves the image, falls on ``moving`` or lies behind the depth there (an occluder).
+    ``X0`` (N, 3): the points in first-frame coordinates (metres) at the current parameters, ``dX0``
+    (N, 3, k) their derivatives by the k parameters, ``I0`` (N,) their reference intensities; ``grads``: the
+    blurred frames and their x / y derivatives by frame; ``inv``: ``T_t_from_first`` per frame. Each frame in
+    ``frames`` carries the points in, compares their intensity there (a gain and bias per frame for exposure,
+    Huber weights) and adds to the normal equations. A point is skipped in a frame where it leaves the image,
+    falls on ``moving[t]`` or lies more than 5 % behind ``depth[t]`` (an occluder), when those are given.
     """
     import cv2
 
     g, gx, gy = grads
-    H, W = depth.shape[1:]
+    H, W = g[frames[0]].shape
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    A, b, wrss, used = np.zeros((3, 3)), np.zeros(3), 0.0, 0
-    X0 = r / (r @ m)[:, None]
+    k = dX0.shape[2]
+    A, b, wrss, used = np.zeros((k, k)), np.zeros(k), 0.0, 0
     for t in frames:
         R, tt = inv[t][:3, :3], inv[t][:3, 3]
         Xt = X0 @ R.T + tt
         z = Xt[:, 2]
-        u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
-        ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
-        ui, vi = np.clip(np.rint(u), 0, W - 1).astype(int), np.clip(np.rint(v), 0, H - 1).astype(int)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
+            ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
+        ui, vi = np.clip(np.rint(np.nan_to_num(u)), 0, W - 1).astype(int), np.clip(np.rint(np.nan_to_num(v)), 0, H - 1).astype(int)
         with np.errstate(invalid="ignore"):
-            ok &= ~moving[t][vi, ui] & ~(depth[t][vi, ui] < 0.95 * z)
+            if moving is not None:
+                ok &= ~moving[t][vi, ui]
+            if depth is not None:
+                ok &= ~(depth[t][vi, ui] < 0.95 * z)
         if ok.sum() < 100:
             continue
         mu, mv = u[ok].astype(np.float32)[:, None], v[ok].astype(np.float32)[:, None]
@@ -71,13 +78,19 @@ def _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth):
         gain, bias = np.linalg.lstsq(np.c_[It, np.ones(len(It))], I0[ok], rcond=None)[0]
         res = gain * It + bias - I0[ok]
         w = _huber_weights(res, 1.5, eps=1e-6)
-        zt, X, Xo = z[ok], Xt[ok], X0[ok]
+        zt, X = z[ok], Xt[ok]
         dIdX = gain * np.stack([Gx * fx / zt, Gy * fy / zt, -(Gx * fx * X[:, 0] + Gy * fy * X[:, 1]) / zt**2], 1)
-        J = -((dIdX @ R) * Xo).sum(1)[:, None] * Xo  # d I / d m, as dX0/dm = -X0 X0^T
+        J = np.einsum("ni,nik->nk", dIdX @ R, dX0[ok])
         A += (J * w[:, None]).T @ J
         b += (J * w[:, None]).T @ res
         wrss, used = wrss + float((w * res**2).sum()), used + len(res)
     return A, b, wrss, used
+
+
+def _plane_points(m, r):
+    """The points ``X = r / (m·r)`` of rays ``r`` on the plane ``m·X = 1`` and ``dX / dm = -X X^T``."""
+    X0 = r / (r @ m)[:, None]
+    return X0, -X0[:, :, None] * X0[:, None, :]
 
 
 def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plane: tuple[np.ndarray, float],
@@ -143,7 +156,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
                      for t in used_frames])
     m, A, wrss, used, r = n / d, np.zeros((3, 3)), 0.0, 0, rays_all[:0]
     for sigma in blurs:
-        g, gx, gy = (dict(zip(used_frames, a)) for a in _blurred(gray, sigma))
+        g, gx, gy = (dict(zip(used_frames, a)) for a in blurred_frames(gray, sigma))
         keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
         r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
         m, A, wrss, used = _gauss_newton(m, r, I0, frames, (g, gx, gy), inv, K, moving, depth, iters, min_pixels)
@@ -164,7 +177,8 @@ def _gauss_newton(m, r, I0, frames, grads, inv, K, moving, depth, iters: int, mi
     """
     A, wrss, used = np.zeros((3, 3)), 0.0, 0
     for _ in range(iters):
-        A, b, wrss, used = _normal_equations(m, r, I0, frames, grads, inv, K, moving, depth)
+        A, b, wrss, used = photometric_normal_equations(*_plane_points(m, r), I0, frames, grads, inv, K, moving,
+                                                        depth)
         if used < min_pixels:
             return None, A, wrss, used
         delta = -np.linalg.lstsq(A, b, rcond=None)[0]

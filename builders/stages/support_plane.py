@@ -48,6 +48,7 @@ class PlaneCalibration:
     applied: np.ndarray
     scale: str = "first"  # whose scale the depth has after calibration: "first", "plane" or "photometric"
     photometric: dict | None = None  # photometric_plane's report (pixels, frames, relative sd, change)
+    object_scale: dict | None = None  # object_scale's report (scale, rel_sd, pixels, frames, baseline, reason)
 
 
 def _affine_basis(u, v, size: tuple[int, int]) -> np.ndarray:

@@ -71,3 +71,35 @@ def test_per_frame_masks_and_truth_follow_the_selection():
     sub = c.select([3, 4])
     np.testing.assert_array_equal(sub.mask, masks[3])
     assert sub.truth.mask.sum() == 16 and sub.truth.dynamic[0, 0, 0] and not sub.truth.dynamic[1].any()
+
+
+def test_a_lead_in_is_written_before_the_action_and_read_back_apart(tmp_path):
+    full = _clip(T=7)
+    clip = full.in_span(10.1, 10.3, lead_in_s=0.1)
+    assert clip.frames.tolist() == [106, 109, 112, 115, 118] and clip.lead_in.frames.tolist() == [100, 103]
+    assert clip.lead_in.mask is None and clip.lead_in.lead_in is None
+    np.testing.assert_allclose(clip.lead_in.T_world_camera, full.T_world_camera[:2])
+    assert full.in_span(10.1, 10.3).lead_in is None  # none asked for
+    clip = type(clip)(**{**clip.__dict__, "mask": full.mask})  # the first action frame's mask
+    d = write_clip_dir(tmp_path / "c", clip)
+    assert json.loads((d / "meta.json").read_text())["lead_in_frames"] == 2
+    back = read_clip(d, camera_poses=d / "camera_poses.json")
+    assert back.frames.tolist() == clip.frames.tolist() and back.lead_in.frames.tolist() == [100, 103]
+    np.testing.assert_array_equal(back.lead_in.rgb, full.rgb[:2])
+    np.testing.assert_array_equal(back.mask, full.mask)
+    np.testing.assert_allclose(back.camera_poses, clip.camera_poses, atol=1e-12)  # rebased to the first action frame
+    lead_in_first = np.linalg.inv(back.T_world_camera[0]) @ back.lead_in.T_world_camera
+    np.testing.assert_allclose(lead_in_first, np.linalg.inv(full.T_world_camera[2]) @ full.T_world_camera[:2],
+                               atol=1e-9)
+    assert back.select([0, 1]).lead_in is not None and back.select([1, 2]).lead_in is None
+
+
+@pytest.mark.parametrize("value", [6, -1, True, 1.5])
+def test_a_bad_lead_in_count_names_the_file_and_the_field(tmp_path, value):
+    from egotraj_builders.clip import ClipError
+
+    d = write_clip_dir(tmp_path / "c", _clip(T=7))
+    meta = json.loads((d / "meta.json").read_text())
+    (d / "meta.json").write_text(json.dumps({**meta, "lead_in_frames": value}))
+    with pytest.raises(ClipError, match=r"meta\.json.*'lead_in_frames'"):
+        read_clip(d)

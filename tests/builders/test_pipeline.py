@@ -170,3 +170,22 @@ def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_image
         about[twist] = np.degrees(err[-1])
     assert about["reprojection"] < about["refinement"] - 5, about
     assert about["photometric"] < min(about["reprojection"], about["refinement"] - 5), about  # 65, 82, 99 degrees
+
+
+def test_the_lead_in_makes_the_objects_depth_metric_with_given_cameras(tmp_path):
+    gt = write_clip(tmp_path, seed=2, config=CFG, lead_in_s=1.0, progress=False)
+    clip = read_clip(tmp_path)
+    n = clip.lead_in.n_frames
+    assert n == len(gt["lead_in_frames"]) >= 16 and clip.n_frames == len(gt["positions"])
+    inst = np.stack([cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                     for p in sorted((tmp_path / "ground_truth" / "instances").glob("*.png"))])[n:]
+    on_object = inst == gt["object_instance_id"]
+    depth = np.where(on_object, clip.depth * 1.03, clip.depth)  # 3 % too far on the object, right on the table
+    clip = replace(clip, depth=depth, T_world_camera=np.asarray(gt["camera_poses"]),
+                   lead_in=replace(clip.lead_in, T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
+    res = extract(clip.select(np.arange(6)), load_config("egotraj", {"camera": "given"}))
+    c0 = np.asarray(gt["positions"][0])
+    assert np.linalg.norm(res.positions[0] - c0) < 0.3 * 0.03 * c0[2]  # the table cannot show the object's own error
+    assert abs(res.quality["object_scale"]["scale"] * 1.03 - 1) < 0.01, res.quality["object_scale"]
+    off = load_config("egotraj", {"camera": "given", "calibrate": {"backend": "plane", "params": {"lead_in_scale": False}}})
+    assert "object_scale" not in extract(clip.select(np.arange(3)), off).quality

@@ -69,12 +69,15 @@ def test_layout_and_label_mask(family, with_trajectory):
     assert not any(t in c for c in caps for t in ("<traj_", "<pad>", "</s>"))
 
 
-def _overfit(vlm, recs, steps=200):
+def _overfit(vlm, recs, steps=200, stop_below=0.0):
+    """Full-batch AdamW for ``steps`` steps, or until the loss is below ``stop_below``; the last loss."""
     batch = vlm.collate(recs)
     opt = torch.optim.AdamW(vlm.model.parameters(), lr=3e-3)
     vlm.model.train()
     for _ in range(steps):
         loss = vlm.model(**batch).loss
+        if loss.item() < stop_below:
+            break
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -87,7 +90,7 @@ def test_the_trajectory_decides_what_the_image_cannot():
     tok = tokenizer()
     model, improc = tiny_vlm("blip2", tok)
     with_t = CaptionVLM(model, tok, improc, fitted(recs), with_trajectory=True)
-    _overfit(with_t, recs)
+    _overfit(with_t, recs, stop_below=0.01)
     assert with_t.captions(recs) == [reference(r) for r in recs]
     tok2 = tokenizer()
     model2, improc2 = tiny_vlm("blip2", tok2)
@@ -113,7 +116,7 @@ def test_the_image_decides_when_it_carries_the_answer(family):
     tok = tokenizer()
     model, improc = tiny_vlm(family, tok)
     vlm = CaptionVLM(model, tok, improc, fitted(records(8)), with_trajectory=False)
-    _overfit(vlm, recs)
+    _overfit(vlm, recs, stop_below=0.01)
     assert vlm.captions(recs) == [reference(r) for r in recs]
 
 

@@ -49,5 +49,5 @@ def test_direction_words_move_the_prediction_the_stated_way(moves, tmp_path):
 
 def test_a_text_blind_model_cannot_follow_them(moves, tmp_path):
     train_recs, test = moves
-    got = _agreement(_trained("usst", train_recs, tmp_path, epochs=4), test)
+    got = _agreement(_trained("usst", train_recs, tmp_path, epochs=2), test)  # text-blind however long it trains
     assert got["all"] <= 0.75, got  # the four phrases get one prediction: at best two of four agree

@@ -173,3 +173,40 @@ def test_photometric_scale_makes_the_depth_metric_near_the_object():
     near = object_mask(80, 95, 30) & ~moving[5]
     np.testing.assert_allclose(np.median(first[5][near] / exact[5][near]), 1.03, atol=3e-3)
     np.testing.assert_allclose(np.median(metric[5][near] / exact[5][near]), 1.0, atol=3e-3)
+
+
+def test_the_objects_own_scale_is_measured_while_it_rests_in_the_lead_in():
+    from egotraj_builders.stages.object_scale import object_scale
+
+    poses = walk(7, [0.02, -0.01, 0.01])  # frame 0: the first action frame; 1..6: the lead-in
+    exact, images = textured_table(poses)
+    images = images * (1 + 0.02 * np.arange(7))[:, None, None]  # exposure
+    mask = object_mask(80, 95, 25)
+    depth0 = np.where(mask, exact[0] * 1.03, exact[0]).astype(np.float32)  # 3 % too far on the object only
+    s, report = object_scale(images, K, poses, depth0, mask)
+    assert s is not None and report["reason"] == "", report
+    assert abs(s * 1.03 - 1) < 1e-3 and report["rel_sd"] < 1e-3 and report["frames"] == 6
+
+
+@pytest.mark.parametrize("case", ["head_turns_only", "one_frame", "tiny_object"])
+def test_the_objects_scale_is_refused_where_the_lead_in_cannot_show_it(case):
+    from egotraj_builders.stages.object_scale import object_scale
+
+    poses = walk(6, [0.0, 0.0, 0.0] if case == "head_turns_only" else [0.02, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    mask = object_mask(80, 95, 4 if case == "tiny_object" else 25)
+    n = 2 if case == "one_frame" else 6
+    s, report = object_scale(images[:n], K, poses[:n], exact[0].astype(np.float32), mask)
+    reason = {"head_turns_only": "camera moves", "one_frame": "lead-in frame", "tiny_object": "object pixels"}[case]
+    assert s is None and reason in report["reason"], report
+
+
+def test_the_objects_scale_is_applied_on_it_and_fades_with_the_distance():
+    from egotraj_builders.stages.object_scale import correction_field
+
+    mask = object_mask(80, 80, 10)
+    f = correction_field(mask, 0.98, spread=1.0)
+    np.testing.assert_allclose(f[mask], 0.98, atol=1e-6)
+    assert abs(f[80, 100] - (1 - 0.02 * np.exp(-0.5))) < 2e-3  # 10 px (one radius) outside it
+    assert abs(f[80, 150] - 1) < 1e-6 and np.all((f >= 0.98 - 1e-6) & (f <= 1 + 1e-6))
+    np.testing.assert_allclose(correction_field(mask, 0.98, spread=None), 0.98)

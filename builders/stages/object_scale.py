@@ -1,0 +1,132 @@
+"""The object's own metric depth scale, from the lead-in: frames before the action, the object at rest.
+
+The support-plane calibration (``support_plane.py``) measures the depth's scale error on the table around
+the object and carries it to the object. A monocular estimator's error is not the same on the object as on
+the table around it (a finer error field, a term that grows with depth, an object on a riser), and that
+difference is the first-frame centroid's error, before any motion: no motion estimate can remove it.
+
+Before the action starts the object is static while the head moves, so with metric camera poses (given:
+Aria MPS, HOT3D's headset) its distance is observable as parallax, the way the table's is in
+``photometric_plane``: the first action frame's object pixels, back-projected with the depth scaled by
+``s``, are carried into each lead-in frame by the poses, and Gauss-Newton on ``s`` minimises the robust
+photometric difference. ``s`` multiplies the depth on the object and, falling off with the distance from it, around it
+(:func:`correction_field`): the error was measured there, and the object soon moves elsewhere.
+
+Pure function over arrays; units: metres, pixels, first-action-frame camera coordinates (OpenCV axes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from egotraj_builders.stages.photometric_plane import blurred_frames, photometric_normal_equations
+
+from egotraj_data.geometry import backproject_depth
+
+
+def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, u)`` of the mask's pixels with depth, ``erode_px`` inside its contour (no silhouette, no flying pixels)."""
+    import cv2
+
+    inner = cv2.erode(mask0.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1,) * 2))
+    return np.nonzero(inner.astype(bool) & np.isfinite(depth0) & (np.nan_to_num(depth0) > 0))
+
+
+def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: np.ndarray, mask0: np.ndarray, *,
+                 blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 8, erode_px: int = 2, max_pixels: int = 8000,
+                 min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.06,
+                 max_rel_sd: float = 0.004) -> tuple[float | None, dict]:
+    """The factor ``s`` that makes the object's first-frame depth metric, from frames where it is at rest.
+
+    Frame 0 of ``images`` is the first frame of the action (where ``depth0`` and ``mask0`` are); frames 1..
+    are the lead-in, taken while the object did not move. A pixel ``x`` of the object becomes the point
+    ``s · depth0(x) · r(x)`` (``r`` its ray, z = 1); the poses carry it into each lead-in frame and the fit
+    compares the grey level there with frame 0's (a gain and bias per frame, Huber weights), coarse to fine
+    over ``blurs`` (Gaussian sigmas, px). The measurements are the ``max_pixels`` most textured pixels
+    ``erode_px`` inside the mask. A hand that covers the object in a lead-in frame is an outlier that the
+    Huber weights bound; so is an object that already moves a little.
+
+    Only the camera's translation makes ``s`` observable. The fit is refused, returning ``(None, report)``:
+    with fewer than ``min_frames`` lead-in frames, a largest camera translation below ``min_baseline``
+    (metres), fewer than ``min_pixels`` usable pixels, ``|s - 1| > max_change``, or a relative standard
+    error above ``max_rel_sd``.
+
+    Args:
+        images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey): the first action frame, then the lead-in frames.
+        K: (3, 3) pinhole intrinsics.
+        poses: (T, 4, 4) ``T_first_from_t`` (frame 0 = the first action frame), metres, metric.
+        depth0: (H, W) depth of frame 0, metres (NaN = none), as calibrated so far.
+        mask0: (H, W) bool, the object in frame 0.
+        blurs: Gaussian sigmas (px), coarse to fine.
+        iters: Gauss-Newton steps per blur level.
+        erode_px: how far inside the mask's contour a measured pixel lies.
+        max_pixels: the most textured pixels kept as measurements.
+        min_pixels: fewest usable pixels.
+        min_frames: fewest lead-in frames.
+        min_baseline: least camera translation (metres) over the lead-in.
+        max_change: largest accepted ``|s - 1|``.
+        max_rel_sd: largest accepted relative standard error of ``s``.
+
+    Returns:
+        ``(s or None, report)``; the report has ``scale`` (the fitted ``s``, also when refused), ``rel_sd``,
+        ``pixels``, ``frames``, ``baseline_m`` and ``reason`` (why it was refused, "" when accepted).
+    """
+    import cv2
+
+    T = len(images)
+    base = float(np.linalg.norm(poses[1:, :3, 3], axis=1).max(initial=0.0))
+    report = {"scale": float("nan"), "rel_sd": float("nan"), "pixels": 0, "frames": T - 1, "baseline_m": base,
+              "reason": ""}
+
+    def refuse(reason: str):
+        report["reason"] = reason
+        return None, report
+
+    if T - 1 < min_frames:
+        return refuse(f"{T - 1} lead-in frame(s), fewer than {min_frames}")
+    if base < min_baseline:
+        return refuse(f"the camera moves {100 * base:.2f} cm in the lead-in, less than {100 * min_baseline:.2f}")
+    vv, uu = _object_pixels(depth0, mask0, erode_px)
+    if len(uu) < min_pixels:
+        return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
+    pts, _ = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
+    gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
+    inv = np.linalg.inv(poses)  # camera t from first
+    frames = list(range(1, T))
+    s, A, wrss, used = 1.0, np.zeros((1, 1)), 0.0, 0
+    for sigma in blurs:
+        g, gx, gy = (dict(enumerate(a)) for a in blurred_frames(gray, sigma))
+        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
+        P0, I0 = pts[vv[keep], uu[keep]].astype(np.float64), g[0][vv[keep], uu[keep]]
+        for _ in range(iters):
+            A, b, wrss, used = photometric_normal_equations(s * P0, P0[:, :, None], I0, frames, (g, gx, gy), inv, K)
+            if used < min_pixels or A[0, 0] <= 0:
+                return refuse(f"{used} usable pixel measurements, fewer than {min_pixels}")
+            delta = -b[0] / A[0, 0]
+            s += float(np.clip(delta, -0.02, 0.02))  # at most 2 % a step: no leap where the cost is flat
+            if abs(delta) < 1e-6:
+                break
+    rel_sd = float(np.sqrt(wrss / max(used - 1, 1) / A[0, 0]) / s)
+    report.update(scale=s, rel_sd=rel_sd, pixels=int(len(P0)))
+    if abs(s - 1) > max_change:
+        return refuse(f"scale {s:.4f} departs from 1 by more than {max_change}")
+    if rel_sd > max_rel_sd:
+        return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
+    return s, report
+
+
+
+def correction_field(mask: np.ndarray, s: float, spread: float | None = 1.0) -> np.ndarray:
+    """(H, W) float32 depth factor of an object scale ``s`` measured on ``mask`` (H, W) bool, first action frame.
+
+    ``s`` on the object, falling to 1 with a pixel's distance ``d`` to it as ``exp(-d² / 2σ²)``, ``σ`` =
+    ``spread`` times the object's radius (px, from its area): the estimator's error on the object is known where
+    it was measured, and an object that moves away reaches depth errors of which nothing is known. ``spread``
+    None: ``s`` everywhere (the error moves with the object).
+    """
+    import cv2
+
+    if spread is None:
+        return np.full(mask.shape, s, np.float32)
+    dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 5)  # px to the object, 0 on it
+    sigma = spread * np.sqrt(mask.sum() / np.pi)
+    return (1 + (s - 1) * np.exp(-0.5 * (dist / sigma) ** 2)).astype(np.float32)
