@@ -99,9 +99,9 @@ class PipelineConfig:
             REGISTRIES[stage].check_params(sc.backend, sc.params)
         if (self.n_points < 1 or self.flying_window < 1 or self.dynamic_dilate_px < 0 or self.flying_rel < 0
                 or self.lead_in_s < 0):
-            raise ValueError(f"{where}: n_points and flying_window must be >= 1, dynamic_dilate_px, flying_rel and "
-                             f"lead_in_s >= 0, got {self.n_points}, {self.flying_window}, {self.dynamic_dilate_px}, "
-                             f"{self.flying_rel} and {self.lead_in_s}")
+            raise ValueError(f"{where}: n_points and flying_window must be >= 1, dynamic_dilate_px >= 0, flying_rel "
+                             f">= 0 and lead_in_s >= 0, got {self.n_points}, {self.flying_window}, "
+                             f"{self.dynamic_dilate_px}, {self.flying_rel} and {self.lead_in_s}")
         return self
 
     def params_hash(self) -> str:

@@ -30,6 +30,7 @@ from egotraj_data.errors import BackendNotFoundError
     ({"n_points": 12.5}, ValueError, "'n_points' must be int, got float 12.5"),
     ({"flying_rel": "0.1"}, ValueError, "'flying_rel' must be float, got str"),
     ({"flying_rel": -0.1}, ValueError, "flying_rel >= 0"),
+    ({"lead_in_s": -0.5}, ValueError, "lead_in_s >= 0"),
     ({"depth": {"backend": "sensor", "extra": 1}}, ValueError, r"stage 'depth' has unknown key\(s\) \['extra'\]"),
     ({"depth": ["sensor"]}, ValueError, r"stage 'depth' needs \{backend: NAME"),
 ])
