@@ -200,10 +200,8 @@ class Clip:
         """
         if not 0 < n <= self.n_frames - 2:
             raise ValueError(f"lead_in_frames must leave at least 2 of the {self.n_frames} frames, got {n}")
-        mask = self.mask
-        out = replace(self.select(np.arange(n, self.n_frames)), mask=mask if self.masks is None else None)
-        if self.masks is not None:
-            out = replace(out, mask=self.masks[n])
+        mask = self.mask if self.masks is None else self.masks[n]
+        out = replace(self.select(np.arange(n, self.n_frames)), mask=mask)
         lead = replace(self.select(np.arange(n)), mask=None, masks=None, lead_in=None)
         return replace(out, lead_in=lead)
 
