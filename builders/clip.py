@@ -190,8 +190,12 @@ class Clip:
         out = self.select(sel)
         lead = np.flatnonzero((self.times >= start_s - lead_in_s - tol) & (self.times < self.times[sel[0]] - tol))
         if lead_in_s > 0 and len(lead):
-            out = replace(out, lead_in=replace(self.select(lead), mask=None, masks=None, lead_in=None))
+            out = replace(out, lead_in=self._as_lead_in(lead))
         return out
+
+    def _as_lead_in(self, idx) -> Clip:
+        """Frames ``idx`` as a lead-in: no mask, no lead-in of their own."""
+        return replace(self.select(idx), mask=None, masks=None, lead_in=None)
 
     def split_lead_in(self, n: int) -> Clip:
         """Frames ``n..`` as the clip and frames ``0..n-1`` as its :attr:`lead_in`.
@@ -202,8 +206,7 @@ class Clip:
             raise ValueError(f"lead_in_frames must leave at least 2 of the {self.n_frames} frames, got {n}")
         mask = self.mask if self.masks is None else self.masks[n]
         out = replace(self.select(np.arange(n, self.n_frames)), mask=mask)
-        lead = replace(self.select(np.arange(n)), mask=None, masks=None, lead_in=None)
-        return replace(out, lead_in=lead)
+        return replace(out, lead_in=self._as_lead_in(np.arange(n)))
 
     def with_lead_in(self) -> Clip:
         """The lead-in and the clip as one clip (what a clip directory with ``lead_in_frames`` holds).

@@ -9,8 +9,8 @@ Before the action starts the object is static while the head moves, so with metr
 Aria MPS, HOT3D's headset) its distance is observable as parallax, the way the table's is in
 ``photometric_plane``: the first action frame's object pixels, back-projected with the depth scaled by
 ``s``, are carried into each lead-in frame by the poses, and Gauss-Newton on ``s`` minimises the robust
-photometric difference. ``s`` multiplies the depth on the object and, falling off with the distance from it, around it
-(:func:`correction_field`): the error was measured there, and the object soon moves elsewhere.
+photometric difference. ``s`` multiplies the depth on the object and, falling off with the distance from
+it, around it (:func:`correction_field`): the error was measured there, and the object soon moves elsewhere.
 
 Pure function over arrays; units: metres, pixels, first-action-frame camera coordinates (OpenCV axes).
 """
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from egotraj_builders.stages.photometric_plane import blurred_frames, photometric_normal_equations
 
-from egotraj_data.geometry import backproject_depth
+from egotraj_data.geometry import backproject_pixels
 
 
 def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +88,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     vv, uu = _object_pixels(depth0, mask0, erode_px)
     if len(uu) < min_pixels:
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
-    pts, _ = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
+    pts = backproject_pixels(np.stack([uu, vv], 1).astype(float), depth0[vv, uu].astype(float), K)  # (N, 3)
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
     inv = np.linalg.inv(poses)  # camera t from first
     frames = list(range(1, T))
@@ -96,7 +96,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     for sigma in blurs:
         g, gx, gy = (dict(enumerate(a)) for a in blurred_frames(gray, sigma))
         keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
-        P0, I0 = pts[vv[keep], uu[keep]].astype(np.float64), g[0][vv[keep], uu[keep]]
+        P0, I0 = pts[keep], g[0][vv[keep], uu[keep]]
         for _ in range(iters):
             A, b, wrss, used = photometric_normal_equations(s * P0, P0[:, :, None], I0, frames, (g, gx, gy), inv, K)
             if used < min_pixels or A[0, 0] <= 0:
@@ -112,7 +112,6 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if rel_sd > max_rel_sd:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     return s, report
-
 
 
 def correction_field(mask: np.ndarray, s: float, spread: float | None = 1.0) -> np.ndarray:

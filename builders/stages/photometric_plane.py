@@ -65,7 +65,8 @@ def photometric_normal_equations(X0, dX0, I0, frames, grads, inv, K, moving=None
         with np.errstate(divide="ignore", invalid="ignore"):
             u, v = fx * Xt[:, 0] / z + cx, fy * Xt[:, 1] / z + cy
             ok = (z > 0) & (u > 1) & (u < W - 2) & (v > 1) & (v < H - 2)
-        ui, vi = np.clip(np.rint(np.nan_to_num(u)), 0, W - 1).astype(int), np.clip(np.rint(np.nan_to_num(v)), 0, H - 1).astype(int)
+        ui = np.clip(np.rint(np.nan_to_num(u)), 0, W - 1).astype(int)
+        vi = np.clip(np.rint(np.nan_to_num(v)), 0, H - 1).astype(int)
         with np.errstate(invalid="ignore"):
             if moving is not None:
                 ok &= ~moving[t][vi, ui]
