@@ -16,18 +16,21 @@ from typing import Literal
 
 import numpy as np
 from egotraj_builders.stages.clouds import make_cloud
+from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.rotation import refine_against_first, robust_kabsch
 from egotraj_builders.stages.track import Tracks, median_depth, sample_depth, sample_depth_robust
 from egotraj_builders.stages.twist import (
-    grey_frame,
+    grey_levels,
     keep_twist,
+    photometric_cost,
+    pose_by_photometry,
     reprojection_px,
     revolved_surface,
     twist_by_photometry,
     twist_by_reprojection,
 )
 
-from egotraj_data.geometry import backproject_depth, backproject_pixels, se3_inverse, transform_points
+from egotraj_data.geometry import backproject_depth, backproject_pixels, geodesic_angle, se3_inverse, transform_points
 
 
 @dataclass
@@ -179,6 +182,15 @@ class TrackedMotion:
             slide along a stripe), ``tracks`` (the tracks' 3D increments chained from step to step) or
             ``refinement`` (as for any object; its geometry cannot see that turn and pulls it back towards
             the first frame's).
+        twist_key_deg: ``photometric``: the turn is measured against a key frame, not frame t-1, until the
+            object has turned by this much (degrees) since it, so that increments too small to see from one
+            frame to the next are not lost; 0: always frame t-1.
+        twist_polish: ``photometric``: after the turn, a six-degree-of-freedom photometric fit of the revolved
+            surface against the key frame and frame t-1 (:func:`pose_by_photometry`; the distance along the
+            ray stays the refinement's). ``auto`` (default) keeps the fit's turn about the axis and the
+            refinement's swing and position, unless the pixels contradict those (the refinement's pose costs
+            four times the fit's) and then all of the fit; ``twist``: always the turn only; ``pose``: always
+            all of it; ``none``: no fit.
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
             tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
@@ -191,9 +203,10 @@ class TrackedMotion:
                  refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
-                 consistency_px: float | None = None):
+                 twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto", consistency_px: float | None = None):
         """Keep the parameters."""
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
+        self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
         self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
         self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
         self.refine_max_dist, self.refine_max_rmse = refine_max_dist, refine_max_rmse
@@ -261,12 +274,36 @@ class TrackedMotion:
             if "surface" not in look:  # once per clip
                 look["surface"] = revolved_surface(x.points, x.symmetry)
             if len(look["surface"][0]):
-                for k in (t - 1, t):
-                    look[k] = look[k] if k in look else grey_frame(clip.rgb[k])
-                look.pop(t - 2, None)
-                return twist_by_photometry(M, M_prev, look["surface"], (look[t - 1], look[t]), clip.K,
-                                           (x.poses[t - 1], x.poses[t]), x.symmetry, (x.depth[t - 1], x.depth[t]))
+                return self._photometric_twist(clip, x, M, init, M_prev, t, look)
         return twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
+
+    def _photometric_twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
+                           t: int, look: dict) -> np.ndarray:
+        """The turn of ``M`` about the axis from the pixels of the key frame, then all six from key frame and t-1.
+
+        ``look`` keeps the revolved surface, the key frame ``(k, M_k)`` and the blurred frames in use.
+        """
+        key, M_key = look.get("key", (t - 1, M_prev)) if self.twist_key_deg else (t - 1, M_prev)
+        for k in {key, t - 1, t}:
+            if k not in look:
+                look[k] = blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
+        out = twist_by_photometry(M, M_key, look["surface"], (look[key][0][0], look[t][0][0]), clip.K,
+                                  (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]))
+        if self.twist_polish != "none":
+            refs = [(M_key, look[key][0][0], x.poses[key], x.depth[key])]
+            if key != t - 1:
+                refs.append((M_prev, look[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
+            args = (refs, look["surface"], tuple(a[0] for a in look[t]), clip.K, x.poses[t], x.depth[t])
+            out = pose_by_photometry([out, init], *args, range_from=M)
+            if self.twist_polish != "pose":  # the fit's turn about the axis; the rest as the refinement has it ...
+                tw = keep_twist(M, out, x.symmetry)
+                if self.twist_polish == "twist" or photometric_cost(tw, *args) <= 4.0 * photometric_cost(out, *args):
+                    out = tw  # ... unless the pixels contradict the refinement's swing or position
+        if "key" not in look or np.degrees(geodesic_angle(out[:3, :3], M_key[:3, :3])) > self.twist_key_deg:
+            look["key"] = (t, out) if "key" in look else (key, M_key)
+        for k in [k for k in look if isinstance(k, int) and k not in (look["key"][0], t)]:
+            del look[k]
+        return out
 
     def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
         """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""

@@ -108,14 +108,17 @@ def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | No
 
 def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.07,
                         min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
-                        min_points: int = 100) -> Symmetry:
+                        min_points: int = 100, prefer_normal: float = 0.3) -> Symmetry:
     """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
 
     ``normal``: the support plane's normal (first-frame camera coordinates), the likely axis of an object
     standing on it. Surface normals are estimated from at most ``normal_nn`` points within ``normal_radius``
     (m). An axis passes when the normals' lines meet it to within ``max_residual`` of the radius
     (:func:`normal_lines`) over an arc of at least ``min_arc_deg``. ``spherical`` when all three principal
-    axes pass (the point is then the centre, where the three axes come nearest).
+    axes pass (the point is then the centre, where the three axes come nearest). The plane's normal is
+    taken over a better-fitting axis when its residual is within ``prefer_normal`` (relative) of that one's:
+    depth noise tilts the best of the candidates, 10 degrees apart, by one step more often than an object
+    standing on the table is tilted.
     """
     import open3d as o3d
 
@@ -127,6 +130,7 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=normal_nn))
     nrm = np.asarray(pc.normals)
     cands = _candidates(pts, nrm, normal)
+    n_normal = 3  # _candidates puts the plane normal after the three principal directions of the normals
 
     def passes(a):
         res, arc, c = normal_lines(pts, nrm, a / np.linalg.norm(a))
@@ -140,6 +144,8 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     if not good:
         return Symmetry("ok", np.zeros(3), min(t[1] for t in tests))
     r, i = min(good)
+    if normal is not None and tests[n_normal][0] and tests[n_normal][1] <= (1 + prefer_normal) * r:
+        r, i = tests[n_normal][1], n_normal  # an object resting on the plane stands on its axis
     a = cands[i] / np.linalg.norm(cands[i])
     return Symmetry("axis_symmetric", a if a[1] <= 0 else -a, float(r), tests[i][2])  # axis up in the image
 

@@ -4,6 +4,8 @@ For a surface of revolution (:mod:`~egotraj_builders.stages.symmetry`), a refine
 frame's cloud fixes everything but the turn about the axis; these functions take that turn from the images:
 :func:`twist_by_reprojection` from the 2D tracks, :func:`twist_by_photometry` from the pixels themselves
 (no tracks, so no tracker drift along a stripe), :func:`keep_twist` from the tracks' 3D increments.
+:func:`pose_by_photometry` then fits the whole pose to the pixels of the revolved surface (Gauss-Newton), so
+that a refinement that noisy depth pulled off is corrected by what the images show.
 
 Frames: first-frame camera coordinates (OpenCV axes, metres); poses ``T_first_from_t``; pixels.
 """
@@ -101,12 +103,18 @@ def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np
     return M
 
 
+def grey_levels(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) float32 grey levels of an RGB frame."""
+    import cv2
+
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+
+
 def grey_frame(rgb: np.ndarray, sigma: float = 1.0) -> np.ndarray:
     """(H, W) float32 grey levels of an RGB frame, Gaussian-blurred by ``sigma`` pixels."""
     import cv2
 
-    return cv2.GaussianBlur(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32),
-                            (0, 0), sigma)
+    return cv2.GaussianBlur(grey_levels(rgb), (0, 0), sigma)
 
 
 def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -239,3 +247,96 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
     if min(n0, n1) >= min_points and c1 < (1.0 - min_gain) * c0:
         return turn(M, symmetry, best)
     return M
+
+
+def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tuple[np.ndarray, np.ndarray], frame: tuple,
+                       K: np.ndarray, pose: np.ndarray, depth: np.ndarray | None = None, *, min_cos: float = 0.3,
+                       occlusion: float = 0.03, iters: int = 8, min_points: int = 50, max_deg: float = 10.0,
+                       max_m: float = 0.02, range_from: np.ndarray | None = None) -> np.ndarray:
+    """The motion at t, polished in all six degrees of freedom so that frame t shows the surface as the references do.
+
+    ``starts``: candidate motions (4, 4); the one whose pixels match best is polished (the refinement against
+    the first frame's cloud, which a noisy depth pulls off, or the previous motion carried on by the tracks).
+
+    ``surface``: the object's revolved surface and normals (:func:`revolved_surface`, first-frame
+    coordinates); ``refs``: ``(M_ref, grey_ref, pose_ref, depth_ref or None)`` per reference frame (the
+    motion kept there, its blurred grey frame, ``T_first_from_ref``); ``frame``: frame t's blurred grey
+    frame and its x / y derivatives (:func:`~egotraj_builders.stages.photometric_plane.blurred_frames`,
+    the same blur as the references'), ``pose`` its ``T_first_from_t`` and ``depth`` its depth (metres,
+    for occluders). The surface points each reference shows (:func:`_seen`) and that still face camera t
+    keep the reference's grey level; Gauss-Newton on a small motion ``(v, w)`` applied after ``M`` (a
+    translation ``v``, a rotation ``w`` about the points' centre, first-frame coordinates) minimises the
+    robust photometric difference, a gain and bias per reference
+    (:func:`~egotraj_builders.stages.photometric_plane.photometric_normal_equations`). Frame t's depth only
+    marks occluders: the pose comes from the pixels. ``M`` is returned unchanged where fewer than
+    ``min_points`` points are usable, where the correction exceeds ``max_deg`` degrees or ``max_m``
+    metres, or where it does not lower the cost (the best start is returned then).
+    """
+    from scipy.spatial.transform import Rotation
+
+    best = min(starts, key=lambda S: _photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos,
+                                                          occlusion, min_points)[1])
+    problem, cost0, c = _photometric_problem(best, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)
+    if problem is None:
+        return best
+    D = np.eye(4)
+    A, b, cost, used = problem(D)
+    for _ in range(iters):
+        if used < min_points:
+            return best
+        step = -np.linalg.solve(A + 1e-6 * np.trace(A) * np.eye(6), b)
+        R = Rotation.from_rotvec(step[3:]).as_matrix()
+        D = geometry.se3(R, c + step[:3] - R @ c) @ D
+        A, b, cost, used = problem(D)
+    angle = np.degrees(Rotation.from_matrix(D[:3, :3]).magnitude())
+    moved = np.linalg.norm(D[:3, :3] @ c + D[:3, 3] - c)
+    if used < min_points or angle > max_deg or moved > max_m or not cost < cost0:
+        return best
+    out = D @ best
+    if range_from is not None:  # the object's distance from camera t as ``range_from`` has it; its bearing as fitted
+        centre = surface[0].mean(0)
+        p, q = transform_points(out, centre[None])[0], transform_points(range_from, centre[None])[0]
+        ray = (p - pose[:3, 3]) / np.linalg.norm(p - pose[:3, 3])
+        out[:3, 3] += ray * float(ray @ (q - p))
+    return out
+
+
+def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points):
+    """:func:`pose_by_photometry`'s normal equations about ``M``: ``(function of D or None, cost at M, centre)``."""
+    from egotraj_builders.stages.photometric_plane import photometric_normal_equations
+
+    X, n = surface
+    Y0, N0 = transform_points(M, X), n @ M[:3, :3].T
+    view = pose[:3, 3] - Y0
+    facing = (N0 * view).sum(1) > min_cos * np.linalg.norm(view, axis=1)
+    sets = []
+    for M_ref, grey_ref, pose_ref, depth_ref in refs:
+        I0 = _seen(M_ref, X, n, pose_ref, grey_ref, K, min_cos, depth_ref, occlusion)
+        keep = np.isfinite(I0) & facing
+        if keep.sum() >= min_points:
+            sets.append((keep, I0[keep]))
+    if not sets:
+        return None, np.inf, None
+    c = Y0[facing].mean(0)
+    grads = tuple({1: a} for a in frame)
+    inv, dep = {1: np.linalg.inv(pose)}, None if depth is None else {1: depth}
+
+    def normal_equations(D: np.ndarray):
+        A, b, wrss, used = np.zeros((6, 6)), np.zeros(6), 0.0, 0
+        for keep, I0 in sets:
+            Y = transform_points(D, Y0[keep])
+            dY = np.concatenate([np.broadcast_to(np.eye(3), (len(Y), 3, 3)),
+                                 -np.cross((Y - c)[:, :, None], np.eye(3)[None], axis=1)], axis=2)
+            a_, b_, w_, u_ = photometric_normal_equations(Y, dY, I0, [1], grads, inv, K, depth=dep)
+            A, b, wrss, used = A + a_, b + b_, wrss + w_, used + u_
+        return A, b, wrss / max(used, 1), used
+
+    A, b, cost0, used = normal_equations(np.eye(4))
+    return normal_equations, (cost0 if used >= min_points else np.inf), c
+
+
+def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K: np.ndarray, pose: np.ndarray,
+                     depth: np.ndarray | None = None, *, min_cos: float = 0.3, occlusion: float = 0.03,
+                     min_points: int = 50) -> float:
+    """:func:`pose_by_photometry`'s cost (robust mean squared grey-level difference) of the motion ``M``; inf unseen."""
+    return float(_photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)[1])

@@ -6,6 +6,7 @@ import pytest
 pytest.importorskip("open3d")
 
 from egotraj_builders.stages.symmetry import Symmetry, normal_lines, rotational_symmetry
+from scipy.spatial.transform import Rotation
 
 
 def _visible(points: np.ndarray, normals: np.ndarray, eye: np.ndarray) -> np.ndarray:
@@ -45,6 +46,14 @@ def _camera(tilt_deg=50.0):
     return R, np.array([0.0, 0.02, 0.45])
 
 
+def _seen_from_above(shape):
+    """(points, normals) of ``shape`` (a closed surface) that the camera of :func:`_camera` sees, in its frame."""
+    R, t = _camera()
+    p, n = shape
+    keep = np.einsum("ij,ij->i", n, -R.T @ t - p) > 0
+    return _view(p[keep], n[keep], R, t)
+
+
 def test_a_can_seen_from_above_is_axis_symmetric_about_its_axis():
     R, t = _camera()
     eye = -R.T @ t  # camera centre in object coordinates
@@ -60,11 +69,9 @@ def test_a_can_seen_from_above_is_axis_symmetric_about_its_axis():
 
 
 def test_a_box_is_not_symmetric():
-    R, t = _camera()
-    eye = -R.T @ t
+    R, _ = _camera()
     p, n = _box()
-    keep = np.einsum("ij,ij->i", n, eye - p) > 0
-    pts, _ = _view(p[keep], n[keep], R, t)
+    pts, _ = _seen_from_above((p, n))
     assert rotational_symmetry(pts, normal=R @ [0, 0, 1.0]).quality == "ok"
 
 
@@ -90,3 +97,21 @@ def test_normal_lines_meet_a_cylinders_axis_not_a_boxs():
     p, n = _box()
     res, _, _ = normal_lines(p, n, np.array([0, 0, 1.0]))
     assert res > 0.2
+
+
+def test_the_plane_normal_is_preferred_within_its_margin_and_only_there():
+    R, _ = _camera()
+    pts, _ = _seen_from_above(_cylinder())
+    pts += np.random.default_rng(2).normal(0, 3e-4, pts.shape)
+    up = R @ [0, 0, 1.0]
+
+    def plane_normal(tilt_deg):  # a support plane's normal, ``tilt_deg`` off the can's axis
+        return R @ Rotation.from_euler("x", tilt_deg, degrees=True).apply([0, 0, 1.0])
+
+    near = plane_normal(5.0)
+    free = rotational_symmetry(pts, normal=near, prefer_normal=0.0)
+    assert np.degrees(np.arccos(abs(free.axis @ near))) > 5  # a candidate 10 degrees from the plane's normal fits best
+    assert np.isclose(abs(rotational_symmetry(pts, normal=near).axis @ near), 1.0, atol=1e-9)  # within the margin
+    far = plane_normal(25.0)  # a can not standing on that plane: its own axis, not the plane's normal
+    s = rotational_symmetry(pts, normal=far)
+    assert np.degrees(np.arccos(abs(s.axis @ up))) < 6 and np.degrees(np.arccos(abs(s.axis @ far))) > 15

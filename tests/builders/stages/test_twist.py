@@ -7,8 +7,17 @@ import pytest
 
 pytest.importorskip("open3d")
 
+from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.symmetry import Symmetry
-from egotraj_builders.stages.twist import grey_frame, revolved_surface, turn, twist_by_photometry
+from egotraj_builders.stages.twist import (
+    grey_frame,
+    grey_levels,
+    photometric_cost,
+    pose_by_photometry,
+    revolved_surface,
+    turn,
+    twist_by_photometry,
+)
 from egotraj_builders.synthetic.render import Body, Renderer, Texture
 from egotraj_builders.synthetic.shapes import _box, _cyl
 from scipy.spatial.transform import Rotation
@@ -19,13 +28,16 @@ K = np.array([[220.0, 0, 80], [0, 220.0, 60], [0, 0, 1]])
 AXIS, BASE = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.05, 0.45])  # upright can, first-frame camera
 
 
-def _frames(turn_deg: float, hand: bool):
-    """Frames 0 and 1 (rgb, depth) of a textured can turned by ``turn_deg`` about its axis between them."""
+def _frames(turn_deg: float, hand: bool, shift=(0.0, 0.0, 0.0)):
+    """Frames 0 and 1 (rgb, depth) of a textured can turned by ``turn_deg`` about its axis between them.
+
+    ``shift``: metres the can moves too (first-frame camera coordinates).
+    """
     rng = np.random.default_rng(4)
     can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48), Texture.random(rng, (10, 25)))
     wall = Body.from_mesh("wall", 2, _box(2.0, 2.0, 0.01), Texture.random(rng, (3, 6)))
     T0 = se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), BASE)  # body z up the image
-    T1 = T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
+    T1 = se3(np.eye(3), shift) @ T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
     r = Renderer(K, 160, 120, ss=1)
     out = []
     for i, T in enumerate((T0, T1)):
@@ -64,3 +76,30 @@ def test_turn_is_about_the_axis_where_the_motion_puts_it():
     p = M[:3, :3] @ BASE + M[:3, 3]
     assert np.allclose(T[:3, :3] @ BASE + T[:3, 3], p)  # the axis point stays
     assert np.isclose(np.degrees(Rotation.from_matrix(T[:3, :3] @ M[:3, :3].T).magnitude()), 20)
+
+
+def test_the_whole_pose_comes_from_the_pixels_and_the_range_from_the_given_motion():
+    (f0, f1), truth = _frames(5.0, False, shift=(0.004, -0.002, 0.0))
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    surface = revolved_surface(pts[valid & f0[2]], sym)
+    g0, g1 = (blurred_frames(grey_levels(f[0])[None], 1.0) for f in (f0, f1))
+    refs = [(np.eye(4), g0[0][0], np.eye(4), f0[1])]
+    frame = tuple(a[0] for a in g1)
+    out = pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1])
+    err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    centre = surface[0].mean(0)
+    moved = np.linalg.norm(out[:3, :3] @ centre + out[:3, 3] - (truth[:3, :3] @ centre + truth[:3, 3]))
+    # from 5 degrees and 4.5 mm off; what is left is a turn about the axis traded for a sideways shift (nearly
+    # the same image at 160 x 120), which is why the motion stage keeps the refinement's position
+    assert err < 1.5 and moved < 0.001, (err, moved)
+    assert photometric_cost(truth, refs, surface, frame, K, np.eye(4), f1[1]) < 0.2 * photometric_cost(
+        np.eye(4), refs, surface, frame, K, np.eye(4), f1[1])
+    # the distance along the ray to the object is the one given, the bearing the pixels'
+    far = se3(np.eye(3), 0.01 * centre / np.linalg.norm(centre)) @ truth
+    kept = pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1], range_from=far)
+    c_kept, c_far = kept[:3, :3] @ centre + kept[:3, 3], far[:3, :3] @ centre + far[:3, 3]
+    assert abs(np.linalg.norm(c_kept) - np.linalg.norm(c_far)) < 0.001
+    # a correction beyond max_deg is refused: the best start comes back
+    assert np.array_equal(pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1], max_deg=1.0),
+                          np.eye(4))
