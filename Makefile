@@ -51,7 +51,7 @@ wordnet: $(WORDNET)
 venv: sysdeps $(STAMP) $(WORDNET)
 
 test: venv
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 lint: venv
 	$(VENV)/bin/ruff check egotraj_data builders models tests benchmarks

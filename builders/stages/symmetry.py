@@ -106,7 +106,7 @@ def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | No
     return out + list(vt)
 
 
-def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.07,
+def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.08,
                         min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
                         min_points: int = 100, prefer_normal: float = 0.3) -> Symmetry:
     """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
@@ -118,7 +118,9 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     axes pass (the point is then the centre, where the three axes come nearest). The plane's normal is
     taken over a better-fitting axis when its residual is within ``prefer_normal`` (relative) of that one's:
     depth noise tilts the best of the candidates, 10 degrees apart, by one step more often than an object
-    standing on the table is tilted.
+    standing on the table is tilted. ``max_residual`` 0.08 (0.07 until stop 25) passes a bottle whose
+    normals 2 % depth noise had tilted just past 0.07 (tuning seed 102), and no other object of the tuning
+    clips, exact or noisy.
     """
     import open3d as o3d
 
