@@ -203,7 +203,8 @@ class TrackedMotion:
                  refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
-                 twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto", consistency_px: float | None = None):
+                 twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
+                 consistency_px: float | None = None):
         """Keep the parameters."""
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
@@ -299,8 +300,10 @@ class TrackedMotion:
                 tw = keep_twist(M, out, x.symmetry)
                 if self.twist_polish == "twist" or photometric_cost(tw, *args) <= 4.0 * photometric_cost(out, *args):
                     out = tw  # ... unless the pixels contradict the refinement's swing or position
-        if "key" not in look or np.degrees(geodesic_angle(out[:3, :3], M_key[:3, :3])) > self.twist_key_deg:
-            look["key"] = (t, out) if "key" in look else (key, M_key)
+        if "key" not in look:
+            look["key"] = (key, M_key)
+        elif np.degrees(geodesic_angle(out[:3, :3], M_key[:3, :3])) > self.twist_key_deg:
+            look["key"] = (t, out)  # turned far enough from the key frame: frame t is the next one
         for k in [k for k in look if isinstance(k, int) and k not in (look["key"][0], t)]:
             del look[k]
         return out

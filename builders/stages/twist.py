@@ -274,13 +274,12 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     """
     from scipy.spatial.transform import Rotation
 
-    best = min(starts, key=lambda S: _photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos,
-                                                          occlusion, min_points)[1])
-    problem, cost0, c = _photometric_problem(best, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)
+    tried = [(S, _photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points))
+             for S in starts]
+    best, (problem, cost0, c, (A, b, used)) = min(tried, key=lambda sp: sp[1][1])
     if problem is None:
         return best
-    D = np.eye(4)
-    A, b, cost, used = problem(D)
+    D, cost = np.eye(4), cost0
     for _ in range(iters):
         if used < min_points:
             return best
@@ -288,6 +287,8 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
         R = Rotation.from_rotvec(step[3:]).as_matrix()
         D = geometry.se3(R, c + step[:3] - R @ c) @ D
         A, b, cost, used = problem(D)
+        if np.linalg.norm(step[3:]) < 1e-4 and np.linalg.norm(step[:3]) < 1e-5:  # converged: 0.006 deg, 0.01 mm
+            break
     angle = np.degrees(Rotation.from_matrix(D[:3, :3]).magnitude())
     moved = np.linalg.norm(D[:3, :3] @ c + D[:3, 3] - c)
     if used < min_points or angle > max_deg or moved > max_m or not cost < cost0:
@@ -302,7 +303,11 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
 
 
 def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points):
-    """:func:`pose_by_photometry`'s normal equations about ``M``: ``(function of D or None, cost at M, centre)``."""
+    """:func:`pose_by_photometry`'s problem about ``M``.
+
+    ``(normal equations as a function of the correction D, or None; the cost at M; the points' centre; the
+    normal equations at M)``.
+    """
     from egotraj_builders.stages.photometric_plane import photometric_normal_equations
 
     X, n = surface
@@ -316,7 +321,7 @@ def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlu
         if keep.sum() >= min_points:
             sets.append((keep, I0[keep]))
     if not sets:
-        return None, np.inf, None
+        return None, np.inf, None, (None, None, 0)
     c = Y0[facing].mean(0)
     grads = tuple({1: a} for a in frame)
     inv, dep = {1: np.linalg.inv(pose)}, None if depth is None else {1: depth}
@@ -332,7 +337,7 @@ def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlu
         return A, b, wrss / max(used, 1), used
 
     A, b, cost0, used = normal_equations(np.eye(4))
-    return normal_equations, (cost0 if used >= min_points else np.inf), c
+    return normal_equations, (cost0 if used >= min_points else np.inf), c, (A, b, used)
 
 
 def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K: np.ndarray, pose: np.ndarray,
