@@ -164,6 +164,12 @@ def revolved_surface(points: np.ndarray, symmetry, *, bin_m: float = 0.004, step
     return X.reshape(-1, 3), n.reshape(-1, 3)
 
 
+def _facing(Y: np.ndarray, normals: np.ndarray, pose: np.ndarray, min_cos: float) -> np.ndarray:
+    """Where points ``Y`` (..., 3) with unit ``normals`` face the camera at ``pose`` by more than ``min_cos``."""
+    view = pose[:3, 3] - Y
+    return (normals * view).sum(-1) > min_cos * np.sqrt((view * view).sum(-1))
+
+
 def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: np.ndarray, K: np.ndarray,
           min_cos: float, depth: np.ndarray | None = None, occlusion: float = 0.03) -> np.ndarray:
     """Grey levels (NaN where unseen) of the surface points ``X`` (normals ``n``) moved by ``T``, seen from ``pose``.
@@ -174,8 +180,7 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
     """
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     Y = X @ Rt + T[..., None, :3, 3]  # matmul, not einsum: this runs for every angle of the search
-    view = pose[:3, 3] - Y
-    facing = ((n @ Rt) * view).sum(-1) > min_cos * np.sqrt((view * view).sum(-1))
+    facing = _facing(Y, n @ Rt, pose, min_cos)
     to_cam = np.linalg.inv(pose)
     cam = Y @ to_cam[:3, :3].T + to_cam[:3, 3]
     uv = geometry.project(cam, K)
@@ -311,9 +316,8 @@ def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlu
     from egotraj_builders.stages.photometric_plane import photometric_normal_equations
 
     X, n = surface
-    Y0, N0 = transform_points(M, X), n @ M[:3, :3].T
-    view = pose[:3, 3] - Y0
-    facing = (N0 * view).sum(1) > min_cos * np.linalg.norm(view, axis=1)
+    Y0 = transform_points(M, X)
+    facing = _facing(Y0, n @ M[:3, :3].T, pose, min_cos)
     sets = []
     for M_ref, grey_ref, pose_ref, depth_ref in refs:
         I0 = _seen(M_ref, X, n, pose_ref, grey_ref, K, min_cos, depth_ref, occlusion)
