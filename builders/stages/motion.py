@@ -20,6 +20,7 @@ from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.rotation import refine_against_first, robust_kabsch
 from egotraj_builders.stages.track import Tracks, median_depth, sample_depth, sample_depth_robust
 from egotraj_builders.stages.twist import (
+    depth_residual,
     grey_levels,
     keep_twist,
     photometric_cost,
@@ -29,6 +30,7 @@ from egotraj_builders.stages.twist import (
     twist_by_photometry,
     twist_by_reprojection,
 )
+from scipy.spatial import cKDTree
 
 from egotraj_data.geometry import backproject_depth, backproject_pixels, geodesic_angle, se3_inverse, transform_points
 
@@ -150,9 +152,25 @@ def joint_step(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma
     return pose_t @ pose(sol.x)
 
 
-def _near(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
-    from scipy.spatial import cKDTree
+@dataclass
+class _Look:
+    """What :class:`TrackedMotion`'s photometric turn keeps from one step of a clip to the next."""
 
+    surface: tuple[np.ndarray, np.ndarray] | None = None  # revolved surface: points, normals (first-frame camera)
+    source: tuple[np.ndarray, np.ndarray] | None = None  # first-frame object points, normals facing that camera
+    key: tuple[int, np.ndarray] | None = None  # the key frame and the motion kept there
+    frames: dict = field(default_factory=dict)  # frame index -> blurred grey frame and its gradients
+
+
+def _facing_first(source, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points and unit normals of an Open3D cloud, each normal turned to face the first camera ``pose0``."""
+    P, N = np.asarray(source.points), np.asarray(source.normals)
+    if len(N) != len(P):
+        return P, np.zeros_like(P)
+    return P, np.where(((pose0[:3, 3] - P) * N).sum(1, keepdims=True) < 0, -N, N)
+
+
+def _near(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
     if not len(points):
         return np.zeros(0, bool)
     d, _ = cKDTree(ref).query(points, k=1, distance_upper_bound=radius)
@@ -191,6 +209,12 @@ class TrackedMotion:
             refinement's swing and position, unless the pixels contradict those (the refinement's pose costs
             four times the fit's) and then all of the fit; ``twist``: always the turn only; ``pose``: always
             all of it; ``none``: no fit.
+        twist_depth_ratio: the depth's say over the pixels' turn (and fit). A candidate is kept only where it
+            moves the first frame's points no farther from frame t's depth than this times the refinement's
+            pose does (:func:`depth_residual`, RMS over the points facing the camera); else the next candidate
+            (the whole fit, then the turn only), else the refinement. A turn about a true axis leaves that
+            distance as it was; one of an object the symmetry test took for symmetric by mistake (a spoon
+            under noisy depth) does not. 1.35 was chosen on tuning seeds; None: no test.
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
             tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
@@ -204,8 +228,9 @@ class TrackedMotion:
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
-                 consistency_px: float | None = None):
+                 twist_depth_ratio: float | None = 1.35, consistency_px: float | None = None):
         """Keep the parameters."""
+        self.twist_depth_ratio = twist_depth_ratio
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
         self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
@@ -238,7 +263,7 @@ class TrackedMotion:
         fit_q, rmse_q, refined = np.zeros(T), np.full(T, np.nan), np.zeros(T)
         fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
         reproj, refused = np.full(T, np.nan), np.zeros(T)
-        reproj[0], look = 0.0, {}
+        reproj[0], look = 0.0, _Look()
         for t in range(1, T):
             init = self._initial(clip, x, xyz, ok, M[t - 1], t)
             if not self.refine:
@@ -246,7 +271,7 @@ class TrackedMotion:
                 tracked = self.motion_init == "kabsch" and keep.sum() >= 3
                 M[t] = robust_kabsch(xyz[0, keep], xyz[t, keep])[0] if tracked else init
                 continue
-            M[t], fit_q[t], rmse_q[t] = self._refine(clip, x, source, init, t)
+            M[t], fit_q[t], rmse_q[t], target = self._refine(clip, x, source, init, t)
             sel = ok[0] & x.tracks.visible[t]
             err = partial(reprojection_px, X0=xyz[0], uv=x.tracks.uv[t], sel=sel, K=clip.K, pose_t=x.poses[t])
             if fit_q[t] < self.refine_min_fitness or not rmse_q[t] <= self.refine_max_rmse:  # trust only a tight fit
@@ -255,16 +280,17 @@ class TrackedMotion:
                 M[t], refused[t] = init, 1.0
             else:
                 refined[t] = 1.0
-                M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look)
+                M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look, source, target)
             reproj[t] = err(M[t])  # of the motion as kept
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
                    "inconsistent": refused}
 
     def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
-               sel: np.ndarray, t: int, look: dict) -> np.ndarray:
+               sel: np.ndarray, t: int, look: _Look, source=None, target: np.ndarray | None = None) -> np.ndarray:
         """A refined ``M`` with its turn about a symmetric object's axis taken as ``symmetric_twist`` says.
 
-        ``M_prev``: the motion kept at t-1; ``look``: the revolved surface and grey frames, filled on first use.
+        ``M_prev``: the motion kept at t-1; ``look``: what the photometric turn keeps, filled on first use;
+        ``source``: the first-frame object cloud; ``target``: frame t's points the refinement used.
         """
         sym = getattr(x.symmetry, "quality", "ok")
         if self.symmetric_twist == "tracks" and sym != "ok":
@@ -272,40 +298,47 @@ class TrackedMotion:
         if sym != "axis_symmetric" or self.symmetric_twist not in ("reprojection", "photometric"):
             return M
         if self.symmetric_twist == "photometric":
-            if "surface" not in look:  # once per clip
-                look["surface"] = revolved_surface(x.points, x.symmetry)
-            if len(look["surface"][0]):
-                return self._photometric_twist(clip, x, M, init, M_prev, t, look)
+            if look.surface is None:  # once per clip
+                look.surface = revolved_surface(x.points, x.symmetry)
+                look.source = _facing_first(source, x.poses[0])
+            if len(look.surface[0]):
+                return self._photometric_twist(clip, x, M, init, M_prev, t, look, target)
         return twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
 
     def _photometric_twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
-                           t: int, look: dict) -> np.ndarray:
+                           t: int, look: _Look, target: np.ndarray) -> np.ndarray:
         """The turn of ``M`` about the axis from the pixels of the key frame, then all six from key frame and t-1.
 
-        ``look`` keeps the revolved surface, the key frame ``(k, M_k)`` and the blurred frames in use.
+        The first of the candidates (``twist_polish``) that the depth does not contradict, else ``M`` itself.
         """
-        key, M_key = look.get("key", (t - 1, M_prev)) if self.twist_key_deg else (t - 1, M_prev)
-        for k in {key, t - 1, t}:
-            if k not in look:
-                look[k] = blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
-        out = twist_by_photometry(M, M_key, look["surface"], (look[key][0][0], look[t][0][0]), clip.K,
+        key, M_key = look.key if self.twist_key_deg and look.key else (t - 1, M_prev)
+        grey = {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
+                for k in {key, t - 1, t}}
+        out = twist_by_photometry(M, M_key, look.surface, (grey[key][0][0], grey[t][0][0]), clip.K,
                                   (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]))
+        choices = [out]
         if self.twist_polish != "none":
-            refs = [(M_key, look[key][0][0], x.poses[key], x.depth[key])]
+            refs = [(M_key, grey[key][0][0], x.poses[key], x.depth[key])]
             if key != t - 1:
-                refs.append((M_prev, look[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
-            args = (refs, look["surface"], tuple(a[0] for a in look[t]), clip.K, x.poses[t], x.depth[t])
-            out = pose_by_photometry([out, init], *args, range_from=M)
-            if self.twist_polish != "pose":  # the fit's turn about the axis; the rest as the refinement has it ...
-                tw = keep_twist(M, out, x.symmetry)
-                if self.twist_polish == "twist" or photometric_cost(tw, *args) <= 4.0 * photometric_cost(out, *args):
-                    out = tw  # ... unless the pixels contradict the refinement's swing or position
-        if "key" not in look:
-            look["key"] = (key, M_key)
+                refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
+            args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
+            whole = pose_by_photometry([out, init], *args, range_from=M)
+            tw = keep_twist(M, whole, x.symmetry)  # the fit's turn about the axis; the rest as the refinement has it
+            choices = [whole, tw] if self.twist_polish == "pose" else [tw]
+            if self.twist_polish == "auto" and photometric_cost(tw, *args) > 4.0 * photometric_cost(whole, *args):
+                choices = [whole, tw]  # the pixels contradict the refinement's swing or position
+        if self.twist_depth_ratio is not None:  # ... unless the depth contradicts the pixels
+            geo = partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
+                          pose=x.poses[t], max_dist=self.refine_max_dist)
+            limit = self.twist_depth_ratio * geo(M)
+            out = next((P for P in choices if geo(P) <= limit), M)
+        else:
+            out = choices[0]
+        if look.key is None:
+            look.key = (key, M_key)
         elif np.degrees(geodesic_angle(out[:3, :3], M_key[:3, :3])) > self.twist_key_deg:
-            look["key"] = (t, out)  # turned far enough from the key frame: frame t is the next one
-        for k in [k for k in look if isinstance(k, int) and k not in (look["key"][0], t)]:
-            del look[k]
+            look.key = (t, out)  # turned far enough from the key frame: frame t is the next one
+        look.frames = {k: v for k, v in grey.items() if k in (look.key[0], t)}
         return out
 
     def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
@@ -320,8 +353,12 @@ class TrackedMotion:
                               self.depth_rel_sigma)
         return init
 
-    def _refine(self, clip, x: MotionInputs, source, init: np.ndarray, t: int) -> tuple[np.ndarray, float, float]:
-        """Colored ICP of the first-frame cloud onto frame t's points in a window around the prediction."""
+    def _refine(self, clip, x: MotionInputs, source, init: np.ndarray,
+                t: int) -> tuple[np.ndarray, float, float, np.ndarray]:
+        """Colored ICP of the first-frame cloud onto frame t's points in a window around the prediction.
+
+        Returns the refined motion, its fitness and inlier RMSE, and the target points (first-frame coordinates).
+        """
         src_pts = np.asarray(source.points)
         H, W = x.depth.shape[1:]
         pred = transform_points(init, src_pts)
@@ -331,7 +368,7 @@ class TrackedMotion:
             v = clip.K[1, 1] * cam[:, 1] / cam[:, 2] + clip.K[1, 2]
         good = np.isfinite(u) & np.isfinite(v)
         if good.sum() < 3:
-            return init, 0.0, float("nan")
+            return init, 0.0, float("nan"), np.zeros((0, 3))
         m = self.window_margin_px
         x1, x2 = int(max(0, u[good].min() - m)), int(min(W, u[good].max() + m + 1))
         y1, y2 = int(max(0, v[good].min() - m)), int(min(H, v[good].max() + m + 1))
@@ -348,8 +385,8 @@ class TrackedMotion:
         tgt = transform_points(x.poses[t], pts[valid])
         rgb = clip.rgb[t][valid].astype(np.float64) / 255.0
         near = _near(tgt, pred, 2.0 * self.refine_max_dist)
-        return refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
-                                    lambda_geometric=self.refine_lambda)
+        return *refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
+                                     lambda_geometric=self.refine_lambda), tgt[near]
 
 
 class GivenObjectPoses:

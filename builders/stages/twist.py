@@ -344,6 +344,24 @@ def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlu
     return normal_equations, (cost0 if used >= min_points else np.inf), c, (A, b, used)
 
 
+def depth_residual(M: np.ndarray, points: np.ndarray, normals: np.ndarray, target, pose: np.ndarray,
+                   max_dist: float, *, min_cos: float = 0.3, min_points: int = 10) -> float:
+    """How far the first frame's object points, moved by ``M``, lie from frame t's depth: RMS distance (metres).
+
+    ``points`` / ``normals`` (N, 3): the first-frame object cloud, normals facing the first camera; ``target``:
+    a ``scipy.spatial.cKDTree`` of frame t's points near the object (first-frame coordinates); ``pose``: frame
+    t's camera. Only points that face that camera count (the rest are out of its sight), and each distance is
+    capped at ``max_dist``. A turn about a true symmetry axis leaves it unchanged; a turn of an object that
+    is not symmetric, or a swing the depth does not allow, raises it. inf with fewer than ``min_points``.
+    """
+    Y = points @ M[:3, :3].T + M[:3, 3]
+    seen = _facing(Y, normals @ M[:3, :3].T, pose, min_cos)
+    if seen.sum() < min_points or target.n == 0:
+        return float("inf")
+    d = np.minimum(target.query(Y[seen], k=1, distance_upper_bound=max_dist)[0], max_dist)
+    return float(np.sqrt(np.mean(d * d)))
+
+
 def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K: np.ndarray, pose: np.ndarray,
                      depth: np.ndarray | None = None, *, min_cos: float = 0.3, occlusion: float = 0.03,
                      min_points: int = 50) -> float:

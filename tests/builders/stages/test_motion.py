@@ -42,7 +42,7 @@ def test_a_refinement_that_slides_about_the_axis_is_refused():
     ok = np.ones(xyz.shape[:2], bool)
 
     def slid(self, clip, x, source, init, t):  # colored ICP's pull back towards the first frame's turn
-        return truth[t] @ np.linalg.inv(_turn(8.0 * t, np.array([0, 0, 0.5]))), 0.95, 0.001
+        return truth[t] @ np.linalg.inv(_turn(8.0 * t, np.array([0, 0, 0.5]))), 0.95, 0.001, np.zeros((0, 3))
 
     for px, want in ((None, "slid"), (2.0, "tracks")):
         m = TrackedMotion(consistency_px=px)
@@ -61,7 +61,7 @@ def test_a_refinement_that_agrees_with_the_tracks_is_kept():
     nudge = _turn(0.2, np.array([0, 0, 0.5]))  # a small correction the tracks do not contradict
 
     m = TrackedMotion(consistency_px=2.0)
-    m._refine = (lambda self, clip, x, source, init, t: (nudge @ truth[t], 0.95, 0.001)).__get__(m)
+    m._refine = (lambda self, clip, x, source, init, t: (nudge @ truth[t], 0.95, 0.001, np.zeros((0, 3)))).__get__(m)
     M, q = m.fit_steps(clip, x, xyz, ok, source=None)
     assert q["inconsistent"].sum() == 0 and q["refined"].all()
     np.testing.assert_allclose(M[-1], nudge @ truth[-1], atol=1e-9)

@@ -10,6 +10,7 @@ pytest.importorskip("open3d")
 from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.twist import (
+    depth_residual,
     grey_frame,
     grey_levels,
     photometric_cost,
@@ -103,3 +104,43 @@ def test_the_whole_pose_comes_from_the_pixels_and_the_range_from_the_given_motio
     # a correction beyond max_deg is refused: the best start comes back
     assert np.array_equal(pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1], max_deg=1.0),
                           np.eye(4))
+
+
+def _prism(sides: int | None, step_m: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+    """Points and outward normals of an upright can (``sides`` None) or a regular prism, 0.035 m across."""
+    h = np.arange(-0.05, 0.05, step_m)
+    phi = np.radians(np.arange(0.0, 360.0, 1.0))
+    if sides is None:
+        radial = np.stack([np.cos(phi), np.zeros_like(phi), np.sin(phi)], 1)
+        P, N = 0.035 * radial, radial
+    else:  # each side's points at the apothem, its normal the side's
+        k = np.floor(phi / (2 * np.pi / sides))
+        mid = (k + 0.5) * 2 * np.pi / sides
+        N = np.stack([np.cos(mid), np.zeros_like(mid), np.sin(mid)], 1)
+        P = 0.035 * np.cos(np.pi / sides) * N + 0.035 * np.sin(np.pi / sides) * np.tan(phi - mid)[:, None] * \
+            np.stack([-np.sin(mid), np.zeros_like(mid), np.cos(mid)], 1) / np.tan(np.pi / sides)
+    X = (P[None] + h[:, None, None] * np.array([0.0, 1.0, 0.0])).reshape(-1, 3) + BASE
+    return X, np.broadcast_to(N, (len(h),) + N.shape).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("sides", [None, 4])
+def test_depth_residual_sees_a_turn_only_where_the_shape_shows_it(sides):
+    from scipy.spatial import cKDTree
+
+    X, N = _prism(sides)
+    seen = (N * -X).sum(1) > 0.3 * np.linalg.norm(X, axis=1)  # what the camera at the origin sees of it
+    truth = se3(np.eye(3), [0.01, 0.0, 0.005])
+    Z, Nz = _prism(sides, 0.0017)  # frame t's depth, sampled elsewhere: the side facing the camera
+    Z = Z @ truth[:3, :3].T + truth[:3, 3]
+    target = cKDTree(Z[(Nz * -Z).sum(1) > 0.0])
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    base = depth_residual(truth, X[seen], N[seen], target, np.eye(4), 0.01)
+    turned = depth_residual(turn(truth, sym, np.radians(25.0)), X[seen], N[seen], target, np.eye(4), 0.01)
+    swing = se3(Rotation.from_euler("x", 10, degrees=True).as_matrix(), np.zeros(3))
+    swung = depth_residual(truth @ se3(np.eye(3), BASE) @ swing @ se3(np.eye(3), -BASE), X[seen], N[seen],
+                           target, np.eye(4), 0.01)
+    assert 0 < base < 0.0015 and swung > 3 * base, (base, swung)
+    if sides is None:
+        assert turned < 1.1 * base, (base, turned)  # a turn about a true axis: the depth cannot tell
+    else:
+        assert turned > 1.35 * base, (base, turned)  # TrackedMotion's twist_depth_ratio refuses it
