@@ -215,6 +215,11 @@ class TrackedMotion:
             (the whole fit, then the turn only), else the refinement. A turn about a true axis leaves that
             distance as it was; one of an object the symmetry test took for symmetric by mistake (a spoon
             under noisy depth) does not. 1.35 was chosen on tuning seeds; None: no test.
+        pose_polish_ratio: an object that is not symmetric: its refined pose is fitted to the pixels of frame
+            0 and frame t-1 (:func:`pose_by_photometry`), and the fit is kept where the refinement's pose costs
+            this many times the fit's and the depth does not contradict the fit (``twist_depth_ratio``). Noisy
+            depth tilts a thin object (a knife) in the refinement; its pixels do not. 1.5 was chosen on tuning
+            seeds (knives at 2 %: 2.8° -> 1.7°; at exact depth 0.55° -> 0.50°); None: no fit.
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
             tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
@@ -228,9 +233,10 @@ class TrackedMotion:
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
-                 twist_depth_ratio: float | None = 1.35, consistency_px: float | None = None):
+                 twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
+                 consistency_px: float | None = None):
         """Keep the parameters."""
-        self.twist_depth_ratio = twist_depth_ratio
+        self.twist_depth_ratio, self.pose_polish_ratio = twist_depth_ratio, pose_polish_ratio
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
         self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
@@ -295,6 +301,8 @@ class TrackedMotion:
         sym = getattr(x.symmetry, "quality", "ok")
         if self.symmetric_twist == "tracks" and sym != "ok":
             return keep_twist(M, init, x.symmetry)
+        if sym == "ok" and self.pose_polish_ratio is not None and source is not None:
+            return self._photometric_polish(clip, x, M, init, M_prev, t, look, source, target)
         if sym != "axis_symmetric" or self.symmetric_twist not in ("reprojection", "photometric"):
             return M
         if self.symmetric_twist == "photometric":
@@ -340,6 +348,36 @@ class TrackedMotion:
             look.key = (t, out)  # turned far enough from the key frame: frame t is the next one
         look.frames = {k: v for k, v in grey.items() if k in (look.key[0], t)}
         return out
+
+    def _photometric_polish(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
+                            t: int, look: _Look, source, target: np.ndarray) -> np.ndarray:
+        """An object that is not symmetric: ``M``, or the pixels' whole pose where they contradict ``M``.
+
+        The first frame's object points are fitted to frame t's pixels as frame 0 and frame t-1 show them
+        (:func:`pose_by_photometry`, the distance along the ray kept from ``M``). The fit replaces ``M`` only
+        where ``M`` costs ``pose_polish_ratio`` times as much in the pixels, and the depth does not
+        contradict the fit (``twist_depth_ratio``).
+        """
+        if look.source is None:
+            look.source = _facing_first(source, x.poses[0])
+        if not len(look.source[0]) or not np.any(look.source[1]):
+            return M
+        grey = {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
+                for k in {0, t - 1, t}}
+        look.frames = {k: v for k, v in grey.items() if k in (0, t)}
+        refs = [(np.eye(4), grey[0][0][0], x.poses[0], x.depth[0])]
+        if t > 1:
+            refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
+        args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
+        whole = pose_by_photometry([M, init], *args, range_from=M)
+        if photometric_cost(M, *args) <= self.pose_polish_ratio * photometric_cost(whole, *args):
+            return M
+        if self.twist_depth_ratio is not None:
+            geo = partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
+                          pose=x.poses[t], max_dist=self.refine_max_dist)
+            if geo(whole) > self.twist_depth_ratio * geo(M):
+                return M
+        return whole
 
     def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
         """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""

@@ -102,3 +102,47 @@ def test_twist_by_reprojection_recovers_a_turn_the_shape_cannot_show():
     assert np.array_equal(twist_by_reprojection(np.eye(4), xyz[0], x.tracks.uv[5], sel & (np.arange(200) < 5), K,
                                                 np.eye(4), sym), np.eye(4))
     assert np.allclose(twist_by_reprojection(truth[5], xyz[0], x.tracks.uv[5], sel, K, np.eye(4), sym), truth[5])
+
+
+def _box_frames(truth: np.ndarray):
+    """Frames 0 and 1 (rgb, depth, object mask) of a textured box on a wall, moved by ``truth`` between them."""
+    from egotraj_builders.synthetic.render import Body, Renderer, Texture
+    from egotraj_builders.synthetic.shapes import _box
+
+    rng = np.random.default_rng(7)
+    box = Body.from_mesh("box", 1, _box(0.10, 0.06, 0.04), Texture.random(rng, (10, 25)))
+    wall = Body.from_mesh("wall", 2, _box(2.0, 2.0, 0.01), Texture.random(rng, (3, 6)))
+    T0 = se3(Rotation.from_euler("xy", [-60, 20], degrees=True).as_matrix(), [0.0, 0.02, 0.45])
+    wall_pose = se3(np.eye(3), [0.0, 0.0, 0.9])
+    r = Renderer(K, 320, 240, ss=1)
+    out = []
+    for T in (T0, truth @ T0):
+        f = r.render([(box, T), (wall, wall_pose)], np.eye(4))
+        out.append((f.rgb, np.where(f.depth > 0, f.depth, np.nan), f.instance == 1))
+    return out
+
+
+@pytest.mark.parametrize("start_err_deg", [0.0, 3.0])
+def test_a_pose_the_pixels_contradict_is_replaced_by_their_fit(start_err_deg):
+    from egotraj_builders.stages.clouds import make_cloud
+    from egotraj_builders.stages.motion import _Look
+
+    from egotraj_data.geometry import backproject_depth
+
+    centre = np.array([0.0, 0.02, 0.45])
+    truth = se3(np.eye(3), [0.005, 0.0, 0.0]) @ _turn(4.0, centre)
+    (f0, f1) = _box_frames(truth)
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    X0 = pts[valid & f0[2]]
+    source = make_cloud(X0, voxel=0.003, normal_radius=0.01)
+    p1, v1 = backproject_depth(np.nan_to_num(f1[1]), K)
+    target = p1[v1 & f1[2]]
+    clip = SimpleNamespace(K=K, rgb=np.stack([f0[0], f1[0]]))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (2, 1, 1)), depth=np.stack([f0[1], f1[1]]))
+    wrong = _turn(start_err_deg, centre) @ truth  # what noisy depth can leave the refinement with
+    out = TrackedMotion()._photometric_polish(clip, x, wrong, wrong, np.eye(4), 1, _Look(), source, target)
+    err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    if start_err_deg:
+        assert err < 0.5, err
+    else:
+        np.testing.assert_array_equal(out, wrong)  # the pixels agree with it: left alone
