@@ -17,8 +17,8 @@ from typing import Literal
 import numpy as np
 from egotraj_builders.stages.clouds import make_cloud
 from egotraj_builders.stages.photometric_plane import blurred_frames
-from egotraj_builders.stages.rotation import refine_against_first, robust_kabsch
-from egotraj_builders.stages.track import Tracks, median_depth, sample_depth, sample_depth_robust
+from egotraj_builders.stages.rotation import joint_step, pnp_step, refine_against_first, robust_kabsch
+from egotraj_builders.stages.track import Tracks, lift_tracks, median_depth
 from egotraj_builders.stages.twist import (
     depth_residual,
     grey_levels,
@@ -32,7 +32,7 @@ from egotraj_builders.stages.twist import (
 )
 from scipy.spatial import cKDTree
 
-from egotraj_data.geometry import backproject_depth, backproject_pixels, geodesic_angle, se3_inverse, transform_points
+from egotraj_data.geometry import backproject_depth, geodesic_angle, se3_inverse, transform_points
 
 
 @dataclass
@@ -73,83 +73,6 @@ class MotionFit:
     quality: dict = field(default_factory=dict)
     support: np.ndarray | None = None
     drop: str | None = None
-
-
-def lift_tracks(tracks: Tracks, depth: np.ndarray, K: np.ndarray, poses: np.ndarray,
-                k: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """(T, N, 3) tracked points in first-frame coordinates and (T, N) validity (depth: k x k median if k > 1)."""
-    T, N = tracks.visible.shape
-    xyz = np.full((T, N, 3), np.nan)
-    for t in range(T):
-        if tracks.xyz is not None:
-            cam = tracks.xyz[t]
-        else:
-            uv = np.nan_to_num(tracks.uv[t])
-            z = sample_depth_robust(depth[t], uv, k) if k > 1 else sample_depth(depth[t], uv)
-            cam = backproject_pixels(uv, z, K)
-        xyz[t] = transform_points(poses[t], cam)
-    ok = tracks.visible & np.isfinite(xyz).all(-1)
-    return xyz, ok
-
-
-def pnp_step(X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray, pose_t: np.ndarray,
-             init: np.ndarray) -> np.ndarray:
-    """M(t) from first-frame 3D points and their 2D tracks at t (PnP, RANSAC then LM), given T_first_from_t.
-
-    Frame t's depth is not used, so its (correlated) error cannot tilt the estimate.
-    """
-    import cv2
-
-    if sel.sum() < 6:
-        return init
-    G0 = np.linalg.inv(pose_t) @ init  # object (first-frame coordinates) -> camera t
-    rvec, _ = cv2.Rodrigues(G0[:3, :3])
-    tvec = G0[:3, 3].reshape(3, 1)
-    obj = np.ascontiguousarray(X0[sel], dtype=np.float64)
-    img = np.ascontiguousarray(uv[sel], dtype=np.float64)
-    ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, K, None, rvec.copy(), tvec.copy(), useExtrinsicGuess=True,
-                                            iterationsCount=100, reprojectionError=2.0, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not ok or inl is None or len(inl) < 6:
-        return init
-    inl = inl.ravel()
-    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
-    G = np.eye(4)
-    G[:3, :3] = cv2.Rodrigues(rvec)[0]
-    G[:3, 3] = tvec.ravel()
-    return pose_t @ G
-
-
-def joint_step(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma: float = 0.5) -> np.ndarray:
-    """M(t) minimising reprojection error of the 2D tracks plus a weak depth term (robust, LM).
-
-    Residuals per point: (projection - track) / ``px_sigma`` in pixels, and (z - depth_t) /
-    (``rel_sigma`` z): the image fixes rotation and lateral motion precisely, depth only what the
-    image cannot see (motion along the ray), so correlated depth error tilts the estimate far less.
-    """
-    from scipy.optimize import least_squares
-
-    from egotraj_data.geometry import convert_rotation, se3
-
-    if sel.sum() < 6:
-        return init
-    X = X0[sel]
-    obs = uv[sel].astype(np.float64)
-    z_obs = sample_depth(depth_t, obs)
-    G0 = np.linalg.inv(pose_t) @ init
-
-    def pose(x):
-        return se3(convert_rotation(x[:3], "rotvec", "matrix") @ G0[:3, :3], G0[:3, 3] + x[3:])
-
-    def resid(x):
-        G = pose(x)
-        q = X @ G[:3, :3].T + G[:3, 3]
-        z = np.maximum(q[:, 2], 1e-3)
-        r2 = np.stack([K[0, 0] * q[:, 0] / z + K[0, 2] - obs[:, 0], K[1, 1] * q[:, 1] / z + K[1, 2] - obs[:, 1]], 1)
-        rz = np.where(np.isfinite(z_obs), (z - np.nan_to_num(z_obs)) / (rel_sigma * z), 0.0)
-        return np.concatenate([(r2 / px_sigma).ravel(), rz])
-
-    sol = least_squares(resid, np.zeros(6), loss="soft_l1", f_scale=2.0, max_nfev=50)
-    return pose_t @ pose(sol.x)
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """Rotation and position from tracked 3D points.
 
 Rotation and position from tracked 3D points: robust SVD (Kabsch) fits, refinement against the
-first frame's object cloud, and the minimal oriented bounding box.
+first frame's object cloud, the minimal oriented bounding box, and the per-step fits from 2D tracks
+(PnP, and 2D tracks with a weak depth term).
 
 Everything is in first-frame camera coordinates (OpenCV axes, metres). ``M(t)`` is the rigid motion
 with ``p(t) = M(t) p(0)``; the trajectory's rotation is ``R_M(t)`` and its position ``M(t) c0`` for the
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from egotraj_builders.stages.clouds import make_cloud
+from egotraj_builders.stages.track import sample_depth
 
 from egotraj_data.geometry import kabsch, se3
 
@@ -87,3 +89,63 @@ def minimal_bbox(points: np.ndarray) -> np.ndarray:
     except RuntimeError:  # degenerate (coplanar) points
         obb = pc.get_axis_aligned_bounding_box().get_oriented_bounding_box()
     return np.asarray(obb.get_box_points())
+
+
+def pnp_step(X0: np.ndarray, uv: np.ndarray, sel: np.ndarray, K: np.ndarray, pose_t: np.ndarray,
+             init: np.ndarray) -> np.ndarray:
+    """M(t) from first-frame 3D points and their 2D tracks at t (PnP, RANSAC then LM), given T_first_from_t.
+
+    Frame t's depth is not used, so its (correlated) error cannot tilt the estimate.
+    """
+    import cv2
+
+    if sel.sum() < 6:
+        return init
+    G0 = np.linalg.inv(pose_t) @ init  # object (first-frame coordinates) -> camera t
+    rvec, _ = cv2.Rodrigues(G0[:3, :3])
+    tvec = G0[:3, 3].reshape(3, 1)
+    obj = np.ascontiguousarray(X0[sel], dtype=np.float64)
+    img = np.ascontiguousarray(uv[sel], dtype=np.float64)
+    ok, rvec, tvec, inl = cv2.solvePnPRansac(obj, img, K, None, rvec.copy(), tvec.copy(), useExtrinsicGuess=True,
+                                            iterationsCount=100, reprojectionError=2.0, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok or inl is None or len(inl) < 6:
+        return init
+    inl = inl.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], K, None, rvec, tvec)
+    G = np.eye(4)
+    G[:3, :3] = cv2.Rodrigues(rvec)[0]
+    G[:3, 3] = tvec.ravel()
+    return pose_t @ G
+
+
+def joint_step(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma: float = 0.5) -> np.ndarray:
+    """M(t) minimising reprojection error of the 2D tracks plus a weak depth term (robust, LM).
+
+    Residuals per point: (projection - track) / ``px_sigma`` in pixels, and (z - depth_t) /
+    (``rel_sigma`` z): the image fixes rotation and lateral motion precisely, depth only what the
+    image cannot see (motion along the ray), so correlated depth error tilts the estimate far less.
+    """
+    from scipy.optimize import least_squares
+
+    from egotraj_data.geometry import convert_rotation, se3
+
+    if sel.sum() < 6:
+        return init
+    X = X0[sel]
+    obs = uv[sel].astype(np.float64)
+    z_obs = sample_depth(depth_t, obs)
+    G0 = np.linalg.inv(pose_t) @ init
+
+    def pose(x):
+        return se3(convert_rotation(x[:3], "rotvec", "matrix") @ G0[:3, :3], G0[:3, 3] + x[3:])
+
+    def resid(x):
+        G = pose(x)
+        q = X @ G[:3, :3].T + G[:3, 3]
+        z = np.maximum(q[:, 2], 1e-3)
+        r2 = np.stack([K[0, 0] * q[:, 0] / z + K[0, 2] - obs[:, 0], K[1, 1] * q[:, 1] / z + K[1, 2] - obs[:, 1]], 1)
+        rz = np.where(np.isfinite(z_obs), (z - np.nan_to_num(z_obs)) / (rel_sigma * z), 0.0)
+        return np.concatenate([(r2 / px_sigma).ravel(), rz])
+
+    sol = least_squares(resid, np.zeros(6), loss="soft_l1", f_scale=2.0, max_nfev=50)
+    return pose_t @ pose(sol.x)

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from egotraj_data.geometry import backproject_pixels, transform_points
+
 
 @dataclass
 class Tracks:
@@ -204,3 +206,20 @@ class NoTracks:
         """Empty tracks of shape (T, 0, 2)."""
         T = clip.n_frames
         return Tracks(np.zeros((T, 0, 2), np.float32), np.zeros((T, 0), bool))
+
+
+def lift_tracks(tracks: Tracks, depth: np.ndarray, K: np.ndarray, poses: np.ndarray,
+                k: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(T, N, 3) tracked points in first-frame coordinates and (T, N) validity (depth: k x k median if k > 1)."""
+    T, N = tracks.visible.shape
+    xyz = np.full((T, N, 3), np.nan)
+    for t in range(T):
+        if tracks.xyz is not None:
+            cam = tracks.xyz[t]
+        else:
+            uv = np.nan_to_num(tracks.uv[t])
+            z = sample_depth_robust(depth[t], uv, k) if k > 1 else sample_depth(depth[t], uv)
+            cam = backproject_pixels(uv, z, K)
+        xyz[t] = transform_points(poses[t], cam)
+    ok = tracks.visible & np.isfinite(xyz).all(-1)
+    return xyz, ok
