@@ -262,14 +262,17 @@ class TrackedMotion:
             geo = partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
                           pose=x.poses[t], max_dist=self.refine_max_dist)
             limit = self.twist_depth_ratio * geo(M)
-            out = next((P for P in choices if geo(P) <= limit), M)
+            out = next((P for P in choices if geo(P) <= limit), None)
+            if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
+                out = M if self.pose_polish_ratio is None else \
+                    self._photometric_polish(clip, x, M, init, M_prev, t, look, None, target)
         else:
             out = choices[0]
         if look.key is None:
             look.key = (key, M_key)
         elif np.degrees(geodesic_angle(out[:3, :3], M_key[:3, :3])) > self.twist_key_deg:
             look.key = (t, out)  # turned far enough from the key frame: frame t is the next one
-        look.frames = {k: v for k, v in grey.items() if k in (look.key[0], t)}
+        look.frames = {k: v for k, v in {**look.frames, **grey}.items() if k in (0, look.key[0], t)}
         return out
 
     def _photometric_polish(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,

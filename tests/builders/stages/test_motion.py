@@ -146,3 +146,24 @@ def test_a_pose_the_pixels_contradict_is_replaced_by_their_fit(start_err_deg):
         assert err < 0.5, err
     else:
         np.testing.assert_array_equal(out, wrong)  # the pixels agree with it: left alone
+
+
+@pytest.mark.parametrize("refused", [False, True])
+def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypatch, refused):
+    import egotraj_builders.stages.motion as motion
+
+    M, turned, polished = np.eye(4), _turn(20.0, np.zeros(3)), _turn(1.0, np.zeros(3))
+    monkeypatch.setattr(motion, "twist_by_photometry", lambda *a, **k: turned)
+    monkeypatch.setattr(motion, "pose_by_photometry", lambda starts, *a, **k: turned)
+    monkeypatch.setattr(motion, "photometric_cost", lambda P, *a, **k: 1.0)
+    monkeypatch.setattr(motion, "blurred_frames", lambda *a, **k: ((np.zeros((1, 4, 4)),) * 3,))
+    # the depth: the refinement's pose fits; the turn moves the points 2 (refused) or 1.2 (kept) times as far
+    monkeypatch.setattr(motion, "depth_residual", lambda P, **k: 1.0 if P is M else (2.0 if refused else 1.2))
+    m = TrackedMotion()
+    monkeypatch.setattr(m, "_photometric_polish", lambda *a: polished)
+    sym = SimpleNamespace(quality="axis_symmetric", axis=np.array([0.0, 1.0, 0.0]), point=np.zeros(3))
+    look = motion._Look(surface=(np.zeros((1, 3)), np.zeros((1, 3))), source=(np.zeros((1, 3)), np.zeros((1, 3))))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (3, 1, 1)), depth=np.ones((3, 4, 4)), symmetry=sym)
+    clip = SimpleNamespace(K=K, rgb=np.zeros((3, 4, 4, 3), np.uint8))
+    out = m._photometric_twist(clip, x, M, M, M, 2, look, np.zeros((5, 3)))
+    np.testing.assert_allclose(out, polished if refused else turned, atol=1e-12)
