@@ -135,7 +135,8 @@ class TrackedMotion:
         twist_depth_ratio: the depth's say over the pixels' turn (and fit). A candidate is kept only where it
             moves the first frame's points no farther from frame t's depth than this times the refinement's
             pose does (:func:`depth_residual`, RMS over the points facing the camera); else the next candidate
-            (the whole fit, then the turn only), else the refinement. A turn about a true axis leaves that
+            (the whole fit, then the turn only), else the step is taken as for an object that is not symmetric
+            (``pose_polish_ratio``; the refinement where that is None). A turn about a true axis leaves that
             distance as it was; one of an object the symmetry test took for symmetric by mistake (a spoon
             under noisy depth) does not. 1.35 was chosen on tuning seeds; None: no test.
         pose_polish_ratio: an object that is not symmetric: its refined pose is fitted to the pixels of frame
