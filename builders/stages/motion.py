@@ -85,6 +85,12 @@ class _Look:
     frames: dict = field(default_factory=dict)  # frame index -> blurred grey frame and its gradients
 
 
+def _grey_frames(clip, look: _Look, frames: set[int]) -> dict:
+    """Blurred grey frames (with their x / y derivatives) of ``frames``, reusing those ``look`` keeps."""
+    return {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
+            for k in frames}
+
+
 def _facing_first(source, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The points and unit normals of an Open3D cloud, each normal turned to face the first camera ``pose0``."""
     P, N = np.asarray(source.points), np.asarray(source.normals)
@@ -241,11 +247,11 @@ class TrackedMotion:
                            t: int, look: _Look, target: np.ndarray) -> np.ndarray:
         """The turn of ``M`` about the axis from the pixels of the key frame, then all six from key frame and t-1.
 
-        The first of the candidates (``twist_polish``) that the depth does not contradict, else ``M`` itself.
+        The first of the candidates (``twist_polish``) that the depth does not contradict, else the step as
+        for an object that is not symmetric (:meth:`_photometric_polish`; ``M`` where that is off).
         """
         key, M_key = look.key if self.twist_key_deg and look.key else (t - 1, M_prev)
-        grey = {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
-                for k in {key, t - 1, t}}
+        grey = _grey_frames(clip, look, {key, t - 1, t})
         out = twist_by_photometry(M, M_key, look.surface, (grey[key][0][0], grey[t][0][0]), clip.K,
                                   (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]))
         choices = [out]
@@ -260,13 +266,12 @@ class TrackedMotion:
             if self.twist_polish == "auto" and photometric_cost(tw, *args) > 4.0 * photometric_cost(whole, *args):
                 choices = [whole, tw]  # the pixels contradict the refinement's swing or position
         if self.twist_depth_ratio is not None:  # ... unless the depth contradicts the pixels
-            geo = partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
-                          pose=x.poses[t], max_dist=self.refine_max_dist)
+            geo = self._depth_distance(look, target, x.poses[t])
             limit = self.twist_depth_ratio * geo(M)
             out = next((P for P in choices if geo(P) <= limit), None)
             if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
                 out = M if self.pose_polish_ratio is None else \
-                    self._photometric_polish(clip, x, M, init, M_prev, t, look, None, target)
+                    self._photometric_polish(clip, x, M, init, M_prev, t, look, None, target, geo)
         else:
             out = choices[0]
         if look.key is None:
@@ -277,20 +282,19 @@ class TrackedMotion:
         return out
 
     def _photometric_polish(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
-                            t: int, look: _Look, source, target: np.ndarray) -> np.ndarray:
+                            t: int, look: _Look, source, target: np.ndarray, geo=None) -> np.ndarray:
         """An object that is not symmetric: ``M``, or the pixels' whole pose where they contradict ``M``.
 
         The first frame's object points are fitted to frame t's pixels as frame 0 and frame t-1 show them
         (:func:`pose_by_photometry`, the distance along the ray kept from ``M``). The fit replaces ``M`` only
         where ``M`` costs ``pose_polish_ratio`` times as much in the pixels, and the depth does not
-        contradict the fit (``twist_depth_ratio``).
+        contradict the fit (``twist_depth_ratio``; ``geo``: :meth:`_depth_distance` where the caller has it).
         """
         if look.source is None:
             look.source = _facing_first(source, x.poses[0])
         if not len(look.source[0]) or not np.any(look.source[1]):
             return M
-        grey = {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
-                for k in {0, t - 1, t}}
+        grey = _grey_frames(clip, look, {0, t - 1, t})
         look.frames = {k: v for k, v in grey.items() if k in (0, t)}
         refs = [(np.eye(4), grey[0][0][0], x.poses[0], x.depth[0])]
         if t > 1:
@@ -300,11 +304,15 @@ class TrackedMotion:
         if photometric_cost(M, *args) <= self.pose_polish_ratio * photometric_cost(whole, *args):
             return M
         if self.twist_depth_ratio is not None:
-            geo = partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
-                          pose=x.poses[t], max_dist=self.refine_max_dist)
+            geo = geo or self._depth_distance(look, target, x.poses[t])
             if geo(whole) > self.twist_depth_ratio * geo(M):
                 return M
         return whole
+
+    def _depth_distance(self, look: _Look, target: np.ndarray, pose_t: np.ndarray):
+        """:func:`depth_residual` of a motion, against frame t's points ``target`` seen from ``pose_t``."""
+        return partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
+                       pose=pose_t, max_dist=self.refine_max_dist)
 
     def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
         """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""
