@@ -214,7 +214,7 @@ def main() -> None:
     out = {}
     for (level, mode), rs in sorted(rows.items()):
         s = summarise(rs)
-        depth = "exact" if level == 0 else f"noisy {level:.0%}"
+        depth = "exact" if level == 0 else f"noisy {100 * level:g}%"
         cells = "".join(f"{s[k]:6.2f}/{s['worst_' + k]:<5.2f}" for k in KEYS)
         print(f"{depth:<10}{mode:<14}{cells}{s['s_per_frame']:9.2f}{s['yield']:>8}")
         if "symmetric" in s:

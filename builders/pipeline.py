@@ -23,6 +23,7 @@ from egotraj_builders.stages.camera import dynamic_masks
 from egotraj_builders.stages.clouds import off_surface
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
+from egotraj_builders.stages.support_plane import plane_roughness
 from egotraj_builders.stages.symmetry import rotational_symmetry
 
 from egotraj_data.errors import EgoTrajError
@@ -179,10 +180,9 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "motion", cfg):
         pts0, rgb0 = object_cloud(clip, depth[0], seg.mask, flying_rel=cfg.flying_rel,
                                   flying_window=cfg.flying_window)
-        plane = getattr(res.calibration, "plane", None)
-        res.symmetry = rotational_symmetry(pts0, None if plane is None else plane[0])
+        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0)
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
-                                                              pts0, rgb0, res.symmetry))
+                                                              pts0, rgb0, shape))
         if fit.motions is not None:
             _fill_trajectory(res, fit.motions, pts0, rgb0, cam.poses, cfg.n_points)
     if fit.motions is None:
@@ -194,6 +194,23 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
                                track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,
                                cfg=cfg.curate, refine_fitness=fit.support)
     return res
+
+
+def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray):
+    """The symmetry the sample is marked with, and the one the motion stage fits a turn about.
+
+    The mark allows for how far the depth bends the table beside the object (``roughness``): a bent can is
+    still a can, and its turn about the axis is no more observable from its shape. The motion's special
+    treatment of a surface of revolution (a revolved surface model, the depth's check of the turn) needs the
+    cloud to fit one tightly, so it takes the test without that allowance. On the tuning list at 3.5 % and 5 %
+    depth error, giving it the wider test too marked 13/14 and 7/13 symmetric objects instead of 9/14 and
+    2/13, but took their rotation off the axis from 2.63° to 2.97° and from 4.30° to 4.84°.
+    """
+    plane = getattr(res.calibration, "plane", None)
+    normal = None if plane is None else plane[0]
+    rough = None if plane is None else plane_roughness(res.depth0, clip.K, plane, mask)
+    mark = rotational_symmetry(pts0, normal, roughness=rough)
+    return mark, (mark if rough is None or not np.isfinite(rough) else rotational_symmetry(pts0, normal))
 
 
 def _fill_trajectory(res: Extraction, M: np.ndarray, pts0, rgb0, poses, n_points: int) -> None:

@@ -33,7 +33,7 @@ def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tupl
 
 def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: np.ndarray, mask0: np.ndarray, *,
                  blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 8, erode_px: int = 2, max_pixels: int = 8000,
-                 min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.06,
+                 min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.3,
                  max_rel_sd: float = 0.004) -> tuple[float | None, dict]:
     """The factor ``s`` that makes the object's first-frame depth metric, from frames where it is at rest.
 
@@ -63,7 +63,10 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         min_pixels: fewest usable pixels.
         min_frames: fewest lead-in frames.
         min_baseline: least camera translation (metres) over the lead-in.
-        max_change: largest accepted ``|s - 1|``.
+        max_change: largest accepted ``|s - 1|``: a bound on a monocular estimate's scale error at the object,
+            not a prior on it. It was 0.06 until stop 27, which refused the right answer wherever the error
+            was larger (tuning seed 78 at 3.5 %: ``s`` 0.909, the truth 0.906; a first-frame centroid 5.9 cm
+            off), and so wherever it mattered most.
         max_rel_sd: largest accepted relative standard error of ``s``.
 
     Returns:

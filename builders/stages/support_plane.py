@@ -92,6 +92,32 @@ def _ring(mask: np.ndarray, outer: int, inner: int) -> np.ndarray:
     return cv2.dilate(m, k_out).astype(bool) & ~cv2.dilate(m, k_in).astype(bool)
 
 
+def plane_roughness(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, float], mask0: np.ndarray, *,
+                    inner_px: int = 4, outer_px: int = 60, max_rel: float = 0.15, min_pixels: int = 200) -> float:
+    """How far a depth map bends a flat table near the object: a measure of its error's level there.
+
+    The pixels ``inner_px`` to ``outer_px`` around the object ``mask0`` that lie within ``max_rel`` (relative)
+    of the support plane ``(n, d)`` (first-frame coordinates, metres) get a least-squares plane of their own;
+    the result is the robust spread (1.4826 times the median absolute deviation) of their relative distance
+    to it. A flat table read by exact depth gives 0; the smooth scale field of a monocular estimate bends it,
+    and bends the object beside it the same way. Only the selection uses ``plane``, so a metric plane and the
+    depth's own give the same figure. NaN with fewer than ``min_pixels`` such pixels.
+    """
+    n, d = np.asarray(plane[0], float), float(plane[1])
+    pts, valid = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        near = valid & _ring(mask0, outer_px, inner_px) & (np.abs((pts @ n - d) / d) < max_rel)
+    if near.sum() < min_pixels:
+        return float("nan")
+    P, inl = pts[near], np.ones(int(near.sum()), bool)
+    for _ in range(4):  # refit on the points within 3 robust sigmas: clutter on the table is no part of its bend
+        n, d = _plane_lsq(P[inl])
+        r = (P @ n - d) / abs(d)
+        sigma = 1.4826 * np.median(np.abs(r[inl]))
+        inl = np.abs(r) < 3 * sigma
+    return float(sigma)
+
+
 def _plane_lsq(points: np.ndarray) -> tuple[np.ndarray, float]:
     c = points.mean(0)
     n = np.linalg.svd(points - c, full_matrices=False)[2][-1]

@@ -108,7 +108,8 @@ def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | No
 
 def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.08,
                         min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
-                        min_points: int = 100, prefer_normal: float = 0.3) -> Symmetry:
+                        min_points: int = 100, prefer_normal: float = 0.3, roughness: float | None = None,
+                        roughness_ref: float = 0.009, roughness_gain: float = 2.0) -> Symmetry:
     """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
 
     ``normal``: the support plane's normal (first-frame camera coordinates), the likely axis of an object
@@ -121,6 +122,18 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     standing on the table is tilted. ``max_residual`` 0.08 (0.07 until stop 25) passes a bottle whose
     normals 2 % depth noise had tilted just past 0.07 (tuning seed 102), and no other object of the tuning
     clips, exact or noisy.
+
+    ``roughness``: how far the same depth bends the table beside the object
+    (:func:`~egotraj_builders.stages.support_plane.plane_roughness`), where there is one. The smooth error
+    field of a monocular estimate bends the object as it bends the table, and the residual of a true surface
+    of revolution grows with it (first frames of tuning seeds 0-149: a median of 0.011 at exact depth, about
+    0.011 + 4.5 times the roughness under noise). The limit becomes ``max_residual + roughness_gain * max(0,
+    roughness - roughness_ref)``; ``roughness_ref`` is the median roughness of the 2 % tuning depth, at which
+    ``max_residual`` was chosen. Gain 2 (the same first frames): cans, bottles and bowls marked at 3.5 % 21/48
+    -> 33/48, at 5 % 4/48 -> 21/48; boxes, knives and spoons marked 3/56 and 1/56 as before, 12/56 -> 14/56
+    at 2 %. ``spherical`` keeps the tight limit: it gives up the whole rotation, and the ring can hold more
+    than a flat table where the depth is exact (tuning seed 5: roughness 0.018; a held-out bowl at exact
+    depth became "spherical" without this).
     """
     import open3d as o3d
 
@@ -134,12 +147,16 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     cands = _candidates(pts, nrm, normal)
     n_normal = 3  # _candidates puts the plane normal after the three principal directions of the normals
 
+    limit = max_residual
+    if roughness is not None and np.isfinite(roughness):
+        limit += roughness_gain * max(0.0, roughness - roughness_ref)
+
     def passes(a):
         res, arc, c = normal_lines(pts, nrm, a / np.linalg.norm(a))
-        return res < max_residual and arc >= min_arc_deg, res, c
+        return res < limit and arc >= min_arc_deg, res, c
 
     tests = [passes(a) for a in cands]
-    if all(ok for ok, _, _ in tests[-3:]):
+    if all(t[1] < max_residual and t[0] for t in tests[-3:]):  # "spherical" (no rotation seen) takes the tight limit
         centre = _nearest_point([t[2] for t in tests[-3:]], cands[-3:])
         return Symmetry("spherical", np.zeros(3), max(t[1] for t in tests[-3:]), centre)
     good = [(t[1], i) for i, t in enumerate(tests) if t[0]]

@@ -175,17 +175,18 @@ def test_photometric_scale_makes_the_depth_metric_near_the_object():
     np.testing.assert_allclose(np.median(metric[5][near] / exact[5][near]), 1.0, atol=3e-3)
 
 
-def test_the_objects_own_scale_is_measured_while_it_rests_in_the_lead_in():
+@pytest.mark.parametrize("error", [1.03, 0.88, 1.15])
+def test_the_objects_own_scale_is_measured_while_it_rests_in_the_lead_in(error):
     from egotraj_builders.stages.object_scale import object_scale
 
     poses = walk(7, [0.02, -0.01, 0.01])  # frame 0: the first action frame; 1..6: the lead-in
     exact, images = textured_table(poses)
     images = images * (1 + 0.02 * np.arange(7))[:, None, None]  # exposure
     mask = object_mask(80, 95, 25)
-    depth0 = np.where(mask, exact[0] * 1.03, exact[0]).astype(np.float32)  # 3 % too far on the object only
+    depth0 = np.where(mask, exact[0] * error, exact[0]).astype(np.float32)  # wrong on the object only
     s, report = object_scale(images, K, poses, depth0, mask)
-    assert s is not None and report["reason"] == "", report
-    assert abs(s * 1.03 - 1) < 1e-3 and report["rel_sd"] < 1e-3 and report["frames"] == 6
+    assert s is not None and report["reason"] == "", report  # 12-15 %: refused until stop 27 (|s - 1| > 6 %)
+    assert abs(s * error - 1) < 1e-3 and report["rel_sd"] < 1e-3 and report["frames"] == 6
 
 
 @pytest.mark.parametrize("case", ["head_turns_only", "one_frame", "tiny_object"])
@@ -210,3 +211,20 @@ def test_the_objects_scale_is_applied_on_it_and_fades_with_the_distance():
     assert abs(f[80, 100] - (1 - 0.02 * np.exp(-0.5))) < 2e-3  # 10 px (one radius) outside it
     assert abs(f[80, 150] - 1) < 1e-6 and np.all((f >= 0.98 - 1e-6) & (f <= 1 + 1e-6))
     np.testing.assert_allclose(correction_field(mask, 0.98, spread=None), 0.98)
+
+
+def test_plane_roughness_measures_how_far_the_depth_bends_the_table():
+    from egotraj_builders.stages.support_plane import plane_roughness, support_plane
+
+    exact = table_depth(np.eye(4))
+    mask = object_mask(80, 95)
+    plane = support_plane(exact, K, mask)
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    bumps = np.sin(u / 9.0) * np.cos(v / 11.0)  # a smooth scale field, a few bumps over the ring
+    clutter = exact.copy()
+    clutter[40:60, 100:130] *= 0.9  # a jar on the table, 4-5 cm tall, beside the object
+    assert plane_roughness(exact, K, plane, mask) < 1e-6
+    assert plane_roughness(clutter, K, plane, mask) < 1e-6  # not part of the table's bend
+    r1, r3 = (plane_roughness(exact * (1 + a * bumps), K, plane, mask) for a in (0.01, 0.03))
+    assert 0.003 < r1 < 0.012 and 2.5 < r3 / r1 < 3.5, (r1, r3)
+    assert np.isnan(plane_roughness(exact, K, plane, np.ones_like(mask)))  # no table around the object

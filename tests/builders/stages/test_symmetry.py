@@ -115,3 +115,43 @@ def test_the_plane_normal_is_preferred_within_its_margin_and_only_there():
     far = plane_normal(25.0)  # a can not standing on that plane: its own axis, not the plane's normal
     s = rotational_symmetry(pts, normal=far)
     assert np.degrees(np.arccos(abs(s.axis @ up))) < 6 and np.degrees(np.arccos(abs(s.axis @ far))) > 15
+
+
+def _bend(points: np.ndarray, amount: float) -> np.ndarray:
+    """Points moved along their rays by a smooth scale field over the image, as a monocular estimate errs."""
+    u, v = points[:, 0] / points[:, 2], points[:, 1] / points[:, 2]
+    return points * (1 + amount * np.sin(u / 0.04) * np.cos(v / 0.05))[:, None]
+
+
+def test_a_rougher_depth_widens_the_limit_for_a_bent_can_not_for_a_bent_box():
+    R, t = _camera()
+    p, n = _cylinder()
+    can, _ = _view(*[a[np.einsum("ij,ij->i", n, -R.T @ t - p) > 0] for a in (p, n)], R, t)
+    box, _ = _seen_from_above(_box())
+    axis = R @ [0, 0, 1.0]
+    bent_can, bent_box = _bend(can, 0.02), _bend(box, 0.02)
+    assert rotational_symmetry(bent_can, normal=axis).quality == "ok"  # the bend pushes it past 0.08
+    assert rotational_symmetry(bent_can, normal=axis, roughness=0.03).quality == "axis_symmetric"
+    assert rotational_symmetry(bent_box, normal=axis, roughness=0.03).quality == "ok"
+    assert rotational_symmetry(can, normal=axis, roughness=0.2).quality == "axis_symmetric"  # never "spherical"
+    # a table no rougher than the reference's, or none measured, leaves the limit as it was
+    for rough in (0.005, float("nan"), None):
+        assert rotational_symmetry(bent_can, normal=axis, roughness=rough).quality == "ok"
+
+
+@pytest.mark.parametrize("rough", [0.03, float("nan")])
+def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(monkeypatch, rough):
+    from types import SimpleNamespace
+
+    import egotraj_builders.pipeline as pipeline
+
+    R, t = _camera()
+    p, n = _cylinder()
+    can, _ = _view(*[a[np.einsum("ij,ij->i", n, -R.T @ t - p) > 0] for a in (p, n)], R, t)
+    monkeypatch.setattr(pipeline, "plane_roughness", lambda *a, **k: rough)
+    res = SimpleNamespace(calibration=SimpleNamespace(plane=(R @ [0, 0, 1.0], 0.4)), depth0=None)
+    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02))
+    assert mark.quality == ("axis_symmetric" if rough == rough else "ok") and shape.quality == "ok"
+    res.calibration.plane = None  # no table: no roughness, one test
+    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can)
+    assert mark is shape and mark.quality == "axis_symmetric"
