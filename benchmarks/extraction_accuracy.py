@@ -209,14 +209,14 @@ def main() -> None:
           "mean / worst clip over the clips curation keeps")
     print("GD obs: GD with a symmetric object's turn about its axis left out (the part its shape shows); ADE obs: "
           "a symmetric object's position error taken at its axis (which that turn does not move)")
-    print(f"{'depth':<10}{'cameras':<14}{'ADE cm':>12}{'ADE obs':>12}{'FDE cm':>12}{'first cm':>12}{'GD deg':>12}{'GD obs':>12}{'cam deg':>12}"
+    print(f"{'depth':<12}{'cameras':<14}{'ADE cm':>12}{'ADE obs':>12}{'FDE cm':>12}{'first cm':>12}{'GD deg':>12}{'GD obs':>12}{'cam deg':>12}"
           f"{'cam cm':>12}{'s/frame':>9}{'yield':>8}")
     out = {}
     for (level, mode), rs in sorted(rows.items()):
         s = summarise(rs)
         depth = "exact" if level == 0 else f"noisy {100 * level:g}%"
         cells = "".join(f"{s[k]:6.2f}/{s['worst_' + k]:<5.2f}" for k in KEYS)
-        print(f"{depth:<10}{mode:<14}{cells}{s['s_per_frame']:9.2f}{s['yield']:>8}")
+        print(f"{depth:<12}{mode:<14}{cells}{s['s_per_frame']:9.2f}{s['yield']:>8}")
         if "symmetric" in s:
             y = s["symmetric"]
             m = s["marked"]
