@@ -210,7 +210,7 @@ def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray):
     normal = None if plane is None else plane[0]
     rough = None if plane is None else plane_roughness(res.depth0, clip.K, plane, mask)
     mark = rotational_symmetry(pts0, normal, roughness=rough)
-    return mark, (mark if rough is None or not np.isfinite(rough) else rotational_symmetry(pts0, normal))
+    return mark, mark.tight or mark
 
 
 def _fill_trajectory(res: Extraction, M: np.ndarray, pts0, rgb0, poses, n_points: int) -> None:

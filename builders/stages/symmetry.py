@@ -12,7 +12,8 @@ Frames: points and axes in first-frame camera coordinates (OpenCV axes, metres).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -31,6 +32,7 @@ class Symmetry:
     axis: np.ndarray
     residual: float
     point: np.ndarray | None = None
+    tight: Symmetry | None = None  # the verdict without the roughness allowance, where one widened the limit
 
     def __post_init__(self):
         """Refuse a quality the schema does not know."""
@@ -144,29 +146,34 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=normal_nn))
     nrm = np.asarray(pc.normals)
-    cands = _candidates(pts, nrm, normal)
-    n_normal = 3  # _candidates puts the plane normal after the three principal directions of the normals
+    cands = _candidates(pts, nrm, normal)  # the plane normal, where given, comes after the normals' 3 directions
+    scores = [normal_lines(pts, nrm, a / np.linalg.norm(a)) for a in cands]  # (residual, arc, point) per axis
+    verdict = partial(_verdict, scores, cands, tight=max_residual, min_arc_deg=min_arc_deg,
+                      normal_at=3 if normal is not None else None, prefer_normal=prefer_normal)
+    tight = verdict(max_residual)
+    if roughness is None or not np.isfinite(roughness) or roughness <= roughness_ref:
+        return tight
+    return replace(verdict(max_residual + roughness_gain * (roughness - roughness_ref)), tight=tight)
 
-    limit = max_residual
-    if roughness is not None and np.isfinite(roughness):
-        limit += roughness_gain * max(0.0, roughness - roughness_ref)
 
-    def passes(a):
-        res, arc, c = normal_lines(pts, nrm, a / np.linalg.norm(a))
-        return res < limit and arc >= min_arc_deg, res, c
+def _verdict(scores: list, cands: list, limit: float, *, tight: float, min_arc_deg: float, normal_at: int | None,
+             prefer_normal: float) -> Symmetry:
+    """:func:`rotational_symmetry`'s verdict from the candidates' ``scores`` under the residual ``limit``.
 
-    tests = [passes(a) for a in cands]
-    if all(t[1] < max_residual and t[0] for t in tests[-3:]):  # "spherical" (no rotation seen) takes the tight limit
-        centre = _nearest_point([t[2] for t in tests[-3:]], cands[-3:])
-        return Symmetry("spherical", np.zeros(3), max(t[1] for t in tests[-3:]), centre)
-    good = [(t[1], i) for i, t in enumerate(tests) if t[0]]
+    ``spherical`` always takes the ``tight`` limit; ``normal_at``: the plane normal's index in ``cands``.
+    """
+    ok = [res < limit and arc >= min_arc_deg for res, arc, _ in scores]
+    if all(ok[-3:]) and all(res < tight for res, _, _ in scores[-3:]):
+        centre = _nearest_point([c for _, _, c in scores[-3:]], cands[-3:])
+        return Symmetry("spherical", np.zeros(3), max(res for res, _, _ in scores[-3:]), centre)
+    good = [(scores[i][0], i) for i in range(len(scores)) if ok[i]]
     if not good:
-        return Symmetry("ok", np.zeros(3), min(t[1] for t in tests))
+        return Symmetry("ok", np.zeros(3), min(res for res, _, _ in scores))
     r, i = min(good)
-    if normal is not None and tests[n_normal][0] and tests[n_normal][1] <= (1 + prefer_normal) * r:
-        r, i = tests[n_normal][1], n_normal  # an object resting on the plane stands on its axis
+    if normal_at is not None and ok[normal_at] and scores[normal_at][0] <= (1 + prefer_normal) * r:
+        r, i = scores[normal_at][0], normal_at  # an object resting on the plane stands on its axis
     a = cands[i] / np.linalg.norm(cands[i])
-    return Symmetry("axis_symmetric", a if a[1] <= 0 else -a, float(r), tests[i][2])  # axis up in the image
+    return Symmetry("axis_symmetric", a if a[1] <= 0 else -a, float(r), scores[i][2])  # axis up in the image
 
 
 def _nearest_point(points: list[np.ndarray], dirs: list[np.ndarray]) -> np.ndarray:
