@@ -114,7 +114,7 @@ def plane_roughness(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, 
         n, d = _plane_lsq(P[inl])
         r = (P @ n - d) / abs(d)
         sigma = 1.4826 * np.median(np.abs(r[inl]))
-        inl = np.abs(r) < 3 * sigma
+        inl = np.abs(r) <= 3 * sigma  # <=: a spread of 0 (a table read exactly) keeps its points
     return float(sigma)
 
 

@@ -163,7 +163,7 @@ def _verdict(scores: list, cands: list, limit: float, *, tight: float, min_arc_d
     ``spherical`` always takes the ``tight`` limit; ``normal_at``: the plane normal's index in ``cands``.
     """
     ok = [res < limit and arc >= min_arc_deg for res, arc, _ in scores]
-    if all(ok[-3:]) and all(res < tight for res, _, _ in scores[-3:]):
+    if all(res < tight and arc >= min_arc_deg for res, arc, _ in scores[-3:]):
         centre = _nearest_point([c for _, _, c in scores[-3:]], cands[-3:])
         return Symmetry("spherical", np.zeros(3), max(res for res, _, _ in scores[-3:]), centre)
     good = [(scores[i][0], i) for i in range(len(scores)) if ok[i]]

@@ -228,3 +228,5 @@ def test_plane_roughness_measures_how_far_the_depth_bends_the_table():
     r1, r3 = (plane_roughness(exact * (1 + a * bumps), K, plane, mask) for a in (0.01, 0.03))
     assert 0.003 < r1 < 0.012 and 2.5 < r3 / r1 < 3.5, (r1, r3)
     assert np.isnan(plane_roughness(exact, K, plane, np.ones_like(mask)))  # no table around the object
+    facing = np.full((H, W), 0.5, np.float32)  # a table facing the camera, read exactly: every residual 0
+    assert plane_roughness(facing, K, (np.array([0.0, 0.0, 1.0]), 0.5), mask) == 0.0
