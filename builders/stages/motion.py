@@ -32,7 +32,7 @@ from egotraj_builders.stages.twist import (
 )
 from scipy.spatial import cKDTree
 
-from egotraj_data.geometry import backproject_depth, geodesic_angle, se3_inverse, transform_points
+from egotraj_data.geometry import backproject_depth, geodesic_angle, se3, se3_inverse, transform_points
 
 
 @dataclass
@@ -149,7 +149,8 @@ class TrackedMotion:
             0 and frame t-1 (:func:`pose_by_photometry`), and the fit is kept where the refinement's pose costs
             this many times the fit's and the depth does not contradict the fit (``twist_depth_ratio``). Noisy
             depth tilts a thin object (a knife) in the refinement; its pixels do not. 1.5 was chosen on tuning
-            seeds (knives at 2 %: 2.8° -> 1.7°; at exact depth 0.55° -> 0.50°); None: no fit.
+            seeds (knives at 2 %: 2.8° -> 1.7°; at exact depth 0.55° -> 0.50°); None: no fit. A sphere's
+            rotation is fitted the same way, about its centre (15 tuning spheres at 2 %: GD 2.59° -> 1.72°).
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
             tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
@@ -231,8 +232,9 @@ class TrackedMotion:
         sym = getattr(x.symmetry, "quality", "ok")
         if self.symmetric_twist == "tracks" and sym != "ok":
             return keep_twist(M, init, x.symmetry)
-        if sym == "ok" and self.pose_polish_ratio is not None and source is not None:
-            return self._photometric_polish(clip, x, M, init, M_prev, t, look, source, target)
+        if sym in ("ok", "spherical") and self.pose_polish_ratio is not None and source is not None:
+            centre = x.symmetry.point if sym == "spherical" else None  # a sphere: only its rotation from the pixels
+            return self._photometric_polish(clip, x, M, init, M_prev, t, look, source, target, centre=centre)
         if sym != "axis_symmetric" or self.symmetric_twist not in ("reprojection", "photometric"):
             return M
         if self.symmetric_twist == "photometric":
@@ -282,8 +284,13 @@ class TrackedMotion:
         return out
 
     def _photometric_polish(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
-                            t: int, look: _Look, source, target: np.ndarray, geo=None) -> np.ndarray:
+                            t: int, look: _Look, source, target: np.ndarray, geo=None,
+                            centre: np.ndarray | None = None) -> np.ndarray:
         """An object that is not symmetric: ``M``, or the pixels' whole pose where they contradict ``M``.
+
+        A sphere (``centre``: its centre, first-frame coordinates): the same with only the rotation about the
+        centre fitted, the centre where ``M`` puts it (its shape shows none of the rotation, and colored ICP's
+        colour term pulls that back towards frame 0's; the pixels show it, and the depth the centre).
 
         The first frame's object points are fitted to frame t's pixels as frame 0 and frame t-1 show them
         (:func:`pose_by_photometry`, the distance along the ray kept from ``M``). The fit replaces ``M`` only
@@ -300,7 +307,11 @@ class TrackedMotion:
         if t > 1:
             refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
         args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
-        whole = pose_by_photometry([M, init], *args, range_from=M)
+        if centre is None:
+            whole = pose_by_photometry([M, init], *args, range_from=M)
+        else:  # a sphere: the centre where the refinement puts it, the rotation from the pixels
+            c_t = transform_points(M, centre[None])[0]
+            whole = pose_by_photometry([M, se3(init[:3, :3], c_t - init[:3, :3] @ centre)], *args, about=centre)
         if photometric_cost(M, *args) <= self.pose_polish_ratio * photometric_cost(whole, *args):
             return M
         if self.twist_depth_ratio is not None:

@@ -257,7 +257,8 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
 def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tuple[np.ndarray, np.ndarray], frame: tuple,
                        K: np.ndarray, pose: np.ndarray, depth: np.ndarray | None = None, *, min_cos: float = 0.3,
                        occlusion: float = 0.03, iters: int = 8, min_points: int = 50, max_deg: float = 10.0,
-                       max_m: float = 0.02, range_from: np.ndarray | None = None) -> np.ndarray:
+                       max_m: float = 0.02, range_from: np.ndarray | None = None,
+                       about: np.ndarray | None = None) -> np.ndarray:
     """The motion at t, polished in all six degrees of freedom so that frame t shows the surface as the references do.
 
     ``starts``: candidate motions (4, 4); the one whose pixels match best is polished (the refinement against
@@ -276,6 +277,9 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     marks occluders: the pose comes from the pixels. ``M`` is returned unchanged where fewer than
     ``min_points`` points are usable, where the correction exceeds ``max_deg`` degrees or ``max_m``
     metres, or where it does not lower the cost (the best start is returned then).
+
+    ``about``: a point (first-frame coordinates, a sphere's centre) that stays where the best start puts it: the
+    fit is a rotation about it, three degrees of freedom (``range_from`` is then not needed).
     """
     from scipy.spatial.transform import Rotation
 
@@ -285,12 +289,17 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     if problem is None:
         return best
     D, cost = np.eye(4), cost0
+    J = np.eye(6)  # the step (v, w) as a function of the free parameters
+    if about is not None:  # a turn w about the pivot moves Y by w x (Y - c) + w x (c - pivot): v = -[c - pivot]_x w
+        pivot = transform_points(best, about[None])[0]
+        J = np.vstack([-np.cross(c - pivot, np.eye(3)).T, np.eye(3)])  # column j: -(c - pivot) x e_j
     for _ in range(iters):
         if used < min_points:
             return best
-        step = -np.linalg.solve(A + 1e-6 * np.trace(A) * np.eye(6), b)
+        A_, b_ = J.T @ A @ J, J.T @ b
+        step = J @ -np.linalg.solve(A_ + 1e-6 * np.trace(A_) * np.eye(len(b_)), b_)
         R = Rotation.from_rotvec(step[3:]).as_matrix()
-        D = geometry.se3(R, c + step[:3] - R @ c) @ D
+        D = geometry.se3(R, (pivot - R @ pivot) if about is not None else (c + step[:3] - R @ c)) @ D
         A, b, cost, used = problem(D)
         if np.linalg.norm(step[3:]) < 1e-4 and np.linalg.norm(step[:3]) < 1e-5:  # converged: 0.006 deg, 0.01 mm
             break
@@ -299,7 +308,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     if used < min_points or angle > max_deg or moved > max_m or not cost < cost0:
         return best
     out = D @ best
-    if range_from is not None:  # the object's distance from camera t as ``range_from`` has it; its bearing as fitted
+    if range_from is not None and about is None:  # the distance from camera t as ``range_from`` has it; bearing fitted
         centre = surface[0].mean(0)
         p, q = transform_points(out, centre[None])[0], transform_points(range_from, centre[None])[0]
         ray = (p - pose[:3, 3]) / np.linalg.norm(p - pose[:3, 3])

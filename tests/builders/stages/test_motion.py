@@ -1,5 +1,6 @@
 """The per-step consistency test between the 2D tracks and the refinement against the first frame."""
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -167,3 +168,40 @@ def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypat
     clip = SimpleNamespace(K=K, rgb=np.zeros((3, 4, 4, 3), np.uint8))
     out = m._photometric_twist(clip, x, M, M, M, 2, look, np.zeros((5, 3)))
     np.testing.assert_allclose(out, polished if refused else turned, atol=1e-12)
+
+
+def test_a_sphere_takes_its_turn_from_the_pixels():
+    """A sphere's shape shows none of its rotation: the refinement's is replaced by the pixels' fit."""
+    import open3d as o3d
+    from egotraj_builders.stages.clouds import make_cloud
+    from egotraj_builders.stages.motion import _Look
+    from egotraj_builders.stages.symmetry import Symmetry
+    from egotraj_builders.synthetic.render import Body, Renderer, Texture
+
+    from egotraj_data.geometry import backproject_depth
+
+    rng = np.random.default_rng(3)
+    centre = np.array([0.0, 0.0, 0.40])
+    texture = replace(Texture.random(rng, (10, 25)), base=np.full(3, 0.15), accent=np.full(3, 0.85))
+    ball = Body.from_mesh("ball", 1, o3d.geometry.TriangleMesh.create_sphere(0.05, resolution=40), texture)
+    wall = Body.from_mesh("wall", 2, o3d.geometry.TriangleMesh.create_box(2.0, 2.0, 0.01).translate((-1, -1, 0)),
+                          Texture.random(rng, (3, 6)))
+    truth = _turn(6.0, centre)
+    r, frames = Renderer(K, 320, 240, ss=1), []
+    for T in (se3(np.eye(3), centre), truth @ se3(np.eye(3), centre)):
+        f = r.render([(ball, T), (wall, se3(np.eye(3), [0.0, 0.0, 0.9]))], np.eye(4))
+        frames.append((f.rgb, np.where(f.depth > 0, f.depth, np.nan), f.instance == 1))
+    pts, valid = backproject_depth(np.nan_to_num(frames[0][1]), K)
+    X0 = pts[valid & frames[0][2]]
+    source = make_cloud(X0, voxel=0.003, normal_radius=0.01)
+    p1, v1 = backproject_depth(np.nan_to_num(frames[1][1]), K)
+    target = p1[v1 & frames[1][2]]
+    sym = Symmetry("spherical", np.zeros(3), 0.01, centre)
+    clip = SimpleNamespace(K=K, rgb=np.stack([frames[0][0], frames[1][0]]))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (2, 1, 1)), depth=np.stack([frames[0][1], frames[1][1]]),
+                        symmetry=sym)
+    refined = np.eye(4)  # colored ICP on a sphere: the geometry fits unturned, the colour pulls back to frame 0
+    out = TrackedMotion()._twist(clip, x, refined, refined, np.eye(4), X0, None, 1, _Look(), source, target)
+    err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    assert err < 1.0, err
+    assert np.linalg.norm(transform_points(out, centre[None])[0] - centre) < 0.002  # the centre stays put
