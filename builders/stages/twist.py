@@ -279,7 +279,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     metres, or where it does not lower the cost (the best start is returned then).
 
     ``about``: a point (first-frame coordinates, a sphere's centre) that stays where the best start puts it: the
-    fit is a rotation about it, three degrees of freedom (``range_from`` is then not needed).
+    fit is a rotation about it, three degrees of freedom (``range_from`` is then ignored: the point fixes the range).
     """
     from scipy.spatial.transform import Rotation
 
