@@ -183,6 +183,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
         res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0)
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
                                                               pts0, rgb0, shape))
+        if fit.refuted:  # the motion showed the shape is no surface of revolution after all
+            res.symmetry = replace(res.symmetry, quality="ok", axis=np.zeros(3), point=None, tight=None)
         if fit.motions is not None:
             _fill_trajectory(res, fit.motions, pts0, rgb0, cam.poses, cfg.n_points)
     if fit.motions is None:

@@ -181,7 +181,7 @@ CALIBRATE = Registry("calibrate", {
 })
 MOTION = Registry("motion", {
     "tracks": f"{_S}.motion:TrackedMotion",
-    "given": f"{_S}.motion:GivenObjectPoses",
+    "given": f"{_S}.given_poses:GivenObjectPoses",
 })
 #: the pipeline's stages, in the order :func:`egotraj_builders.pipeline.extract` runs them
 REGISTRIES = {r.stage: r for r in (DESCRIBE, RIGIDITY, LOCALIZE, SEGMENT, DEPTH, TRACK, CAMERA, CALIBRATE, MOTION)}

@@ -3,14 +3,15 @@
 ``tracks`` (default) is the paper's SVD step made robust: tracked points lifted to 3D with the depth and
 carried into first-frame coordinates by the camera poses, a trimmed Kabsch fit per step (optionally PnP or
 a joint 2D + weak-depth fit), each refined against the first frame's object cloud by colored ICP with a
-Tukey kernel. ``given`` takes the motion from ground-truth object poses (HOT3D). Both return
+Tukey kernel. ``given`` (:mod:`~egotraj_builders.stages.given_poses`) takes the motion from ground-truth
+object poses (HOT3D). Both return
 :class:`MotionFit`; the pipeline turns ``M(t)`` into positions ``M(t) c0`` (``c0`` the first-frame
 object centroid) and rotations ``R_M(t)``, all in first-frame camera coordinates (OpenCV axes, metres).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Literal
 
@@ -18,6 +19,7 @@ import numpy as np
 from egotraj_builders.stages.clouds import make_cloud
 from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.rotation import joint_step, pnp_step, refine_against_first, robust_kabsch
+from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.track import Tracks, lift_tracks, median_depth
 from egotraj_builders.stages.twist import (
     depth_residual,
@@ -32,7 +34,7 @@ from egotraj_builders.stages.twist import (
 )
 from scipy.spatial import cKDTree
 
-from egotraj_data.geometry import backproject_depth, geodesic_angle, se3, se3_inverse, transform_points
+from egotraj_data.geometry import backproject_depth, geodesic_angle, se3, transform_points
 
 
 @dataclass
@@ -65,6 +67,8 @@ class MotionFit:
     per step ``track_kept`` (fraction of the first frame's tracked points), the number of first-frame points
     ``n_points``, per-step ``quality`` arrays, and ``support`` (T,): the refinement fitness where a
     refinement against the first frame was accepted (what pins a step whose tracks were lost), or None.
+    ``refuted``: the motion showed that the object is not the surface of revolution its first-frame cloud
+    was taken for (:attr:`TrackedMotion.refute_share`); the fit is then that of an object that is not symmetric.
     """
 
     motions: np.ndarray | None
@@ -73,6 +77,7 @@ class MotionFit:
     quality: dict = field(default_factory=dict)
     support: np.ndarray | None = None
     drop: str | None = None
+    refuted: bool = False
 
 
 @dataclass
@@ -83,6 +88,8 @@ class _Look:
     source: tuple[np.ndarray, np.ndarray] | None = None  # first-frame object points, normals facing that camera
     key: tuple[int, np.ndarray] | None = None  # the key frame and the motion kept there
     frames: dict = field(default_factory=dict)  # frame index -> blurred grey frame and its gradients
+    turned: list = field(default_factory=list)  # the steps where a turn about the axis was fitted ...
+    refused: list = field(default_factory=list)  # ... and those of them where the depth refused it
 
 
 def _grey_frames(clip, look: _Look, frames: set[int]) -> dict:
@@ -129,6 +136,14 @@ class TrackedMotion:
             slide along a stripe), ``tracks`` (the tracks' 3D increments chained from step to step) or
             ``refinement`` (as for any object; its geometry cannot see that turn and pulls it back towards
             the first frame's).
+        refute_share: ``photometric``: where the depth refuses the pixels' turn (``twist_depth_ratio``) in this
+            share of the steps or more, the object is not a surface of revolution after all (a spoon, a knife:
+            under noisy depth their first-frame cloud can pass the symmetry test), and the clip is fitted again
+            as an object that is not symmetric (``MotionFit.refuted``). Tuning seeds at 2 % depth error: the
+            depth refused no turn in any of 12 clips with a fitted turn (cans, bottles, bowls, a sphere, a mug
+            whose handle was out of sight), and 12-26 % of the turns of the 4 spoons and knives the test had
+            marked; refitted, their rotation error fell from 8.1° to 5.2° (mean). Any share from 1 % to 12 %
+            separates the two; 5 % leaves room on both sides. None: never.
         twist_key_deg: ``photometric``: the turn is measured against a key frame, not frame t-1, until the
             object has turned by this much (degrees) since it, so that increments too small to see from one
             frame to the next are not lost; 0: always frame t-1.
@@ -165,8 +180,9 @@ class TrackedMotion:
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
-                 consistency_px: float | None = None):
+                 consistency_px: float | None = None, refute_share: float | None = 0.05):
         """Keep the parameters."""
+        self.refute_share = refute_share
         self.twist_depth_ratio, self.pose_polish_ratio = twist_depth_ratio, pose_polish_ratio
         self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
@@ -184,16 +200,23 @@ class TrackedMotion:
             return MotionFit(None, kept, n0, drop=f"only {n0} tracked points with depth")
         source = make_cloud(x.points, x.colors, voxel=self.refine_voxel, normal_radius=3 * self.refine_max_dist)
         M, qual = self.fit_steps(clip, x, xyz, ok, source)
+        refused, tried = qual["turn_refused"], qual["turn_fitted"].sum()
+        refuted = self.refute_share is not None and tried > 0 and refused.sum() >= self.refute_share * tried
+        if refuted:  # the turns the depth refused show a shape that is not a surface of revolution
+            M, qual = self.fit_steps(clip, replace(x, symmetry=Symmetry("ok", np.zeros(3), float("inf"))), xyz, ok,
+                                     source)
+            qual["turn_refused"] = refused  # what refuted it
         support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0)  # what pins each step to frame 0
-        return MotionFit(M, kept, n0, qual, support)
+        return MotionFit(M, kept, n0, qual, support, refuted=bool(refuted))
 
     def fit_steps(self, clip, x: MotionInputs, xyz: np.ndarray, ok: np.ndarray, source) -> tuple[np.ndarray, dict]:
         """Rigid motions M(t) (T, 4, 4), each refined against the first-frame object cloud ``source``.
 
         Quality per step: ``refine_fitness`` / ``refine_rmse`` of the colored-ICP refinement (0 / NaN where
         none ran), ``refined`` (1 where the refinement was accepted and sets M(t); step 0 is the identity),
-        ``reproj_px`` (median reprojection error of the tracked points under M(t), NaN without tracks) and
-        ``inconsistent`` (1 where the consistency test refused the refinement).
+        ``reproj_px`` (median reprojection error of the tracked points under M(t), NaN without tracks),
+        ``inconsistent`` (1 where the consistency test refused the refinement), ``turn_fitted`` (1 where the
+        pixels' turn about a symmetry axis was fitted) and ``turn_refused`` (1 where the depth refused it).
         """
         T = len(xyz)
         M = np.tile(np.eye(4), (T, 1, 1))
@@ -219,8 +242,10 @@ class TrackedMotion:
                 refined[t] = 1.0
                 M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look, source, target)
             reproj[t] = err(M[t])  # of the motion as kept
+        turns = np.zeros((2, T))
+        turns[0, look.turned], turns[1, look.refused] = 1.0, 1.0
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
-                   "inconsistent": refused}
+                   "inconsistent": refused, "turn_fitted": turns[0], "turn_refused": turns[1]}
 
     def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
                sel: np.ndarray, t: int, look: _Look, source=None, target: np.ndarray | None = None) -> np.ndarray:
@@ -271,7 +296,9 @@ class TrackedMotion:
             geo = self._depth_distance(look, target, x.poses[t])
             limit = self.twist_depth_ratio * geo(M)
             out = next((P for P in choices if geo(P) <= limit), None)
+            look.turned.append(t)
             if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
+                look.refused.append(t)
                 out = M if self.pose_polish_ratio is None else \
                     self._photometric_polish(clip, x, M, init, M_prev, t, look, None, target, geo)
         else:
@@ -371,21 +398,3 @@ class TrackedMotion:
         near = _near(tgt, pred, 2.0 * self.refine_max_dist)
         return *refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
                                      lambda_geometric=self.refine_lambda), tgt[near]
-
-
-class GivenObjectPoses:
-    """Motion from ground-truth object poses (``clip.object_poses``, HOT3D): ``M(t) = O(t) O(0)⁻¹``."""
-
-    def __init__(self):
-        """No parameters."""
-
-    def fit(self, clip, x: MotionInputs) -> MotionFit:
-        """The poses' relative motion; every step counts as tracked."""
-        if clip.object_poses is None:
-            raise ValueError("motion 'given' needs object poses (HOT3D ground truth, object_poses.json)")
-        O = np.asarray(clip.object_poses, float)
-        M = O @ se3_inverse(O[0])
-        T = len(M)
-        if len(x.points) < 4:
-            return MotionFit(None, np.ones(T), len(x.points), drop=f"only {len(x.points)} object pixels with depth")
-        return MotionFit(M, np.ones(T), len(x.points))

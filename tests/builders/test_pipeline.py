@@ -172,6 +172,21 @@ def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_image
     assert about["photometric"] < min(about["reprojection"], about["refinement"] - 5), about  # 65, 82, 99 degrees
 
 
+def test_a_symmetry_the_motion_refutes_is_not_marked(tmp_path, monkeypatch):
+    """The sample says 'ok', not 'axis_symmetric', where the motion stage found the shape no surface of revolution."""
+    from egotraj_builders.stages import given_poses
+
+    gt = write_clip(tmp_path, seed=40, config=TakeConfig(width=160, height=160), fps=10.0, progress=False)
+    clip = replace(read_clip(tmp_path), T_world_camera=np.asarray(gt["T_world_camera"]),
+                   T_world_object=np.asarray(gt["T_world_object"])).select(np.arange(4))
+    cfg = load_config("egotraj", {"track": "none", "camera": "given", "motion": "given"})
+    assert extract(clip, cfg).symmetry.quality == "axis_symmetric"
+    fit = given_poses.GivenObjectPoses.fit
+    monkeypatch.setattr(given_poses.GivenObjectPoses, "fit", lambda self, c, x: replace(fit(self, c, x), refuted=True))
+    res = extract(clip, cfg)
+    assert res.symmetry.quality == "ok" and not res.symmetry.axis.any()
+
+
 def test_the_lead_in_makes_the_objects_depth_metric_with_given_cameras(tmp_path):
     gt = write_clip(tmp_path, seed=2, config=CFG, lead_in_s=1.0, progress=False)
     clip = read_clip(tmp_path)

@@ -205,3 +205,30 @@ def test_a_sphere_takes_its_turn_from_the_pixels():
     err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
     assert err < 1.0, err
     assert np.linalg.norm(transform_points(out, centre[None])[0] - centre) < 0.002  # the centre stays put
+
+
+@pytest.mark.parametrize("refused_steps", [0, 1, 2])
+def test_turns_the_depth_refuses_refute_the_symmetry_and_the_clip_is_fitted_again(monkeypatch, refused_steps):
+    """A spoon taken for a surface of revolution: where the depth refuses its turns, it is refitted as what it is."""
+    import egotraj_builders.stages.motion as motion
+    from egotraj_builders.stages.symmetry import Symmetry
+
+    monkeypatch.setattr(motion, "make_cloud", lambda *a, **k: None)
+    clip, x, xyz, truth = _scene(T=21)
+    x = replace(x, symmetry=Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.05, np.array([0, 0, 0.5])))
+    seen = []
+
+    def steps(self, clip, x, xyz, ok, source):  # 20 steps with a turn fitted, the first ``refused_steps`` refused
+        seen.append(x.symmetry.quality)
+        q = {k: np.zeros(len(xyz)) for k in ("refine_fitness", "refined", "turn_fitted", "turn_refused")}
+        if x.symmetry.quality == "axis_symmetric":
+            q["turn_fitted"][1:] = 1.0
+            q["turn_refused"][1:1 + refused_steps] = 1.0
+        return truth, q
+
+    monkeypatch.setattr(TrackedMotion, "fit_steps", steps)
+    fit = TrackedMotion(refute_share=0.1).fit(clip, x)  # refuted at 2 refusals in 20 turns, not at 1
+    assert fit.refuted == (refused_steps == 2)
+    assert seen == (["axis_symmetric", "ok"] if fit.refuted else ["axis_symmetric"])
+    assert fit.quality["turn_refused"].sum() == refused_steps  # what refuted it is kept with the refit
+    assert not TrackedMotion(refute_share=None).fit(clip, x).refuted
