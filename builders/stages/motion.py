@@ -200,12 +200,12 @@ class TrackedMotion:
             return MotionFit(None, kept, n0, drop=f"only {n0} tracked points with depth")
         source = make_cloud(x.points, x.colors, voxel=self.refine_voxel, normal_radius=3 * self.refine_max_dist)
         M, qual = self.fit_steps(clip, x, xyz, ok, source)
-        refused, tried = qual["turn_refused"], qual["turn_fitted"].sum()
-        refuted = self.refute_share is not None and tried > 0 and refused.sum() >= self.refute_share * tried
+        fitted, refused = qual["turn_fitted"], qual["turn_refused"]
+        refuted = self.refute_share is not None and fitted.any() and refused.sum() >= self.refute_share * fitted.sum()
         if refuted:  # the turns the depth refused show a shape that is not a surface of revolution
             M, qual = self.fit_steps(clip, replace(x, symmetry=Symmetry("ok", np.zeros(3), float("inf"))), xyz, ok,
                                      source)
-            qual["turn_refused"] = refused  # what refuted it
+            qual.update(turn_fitted=fitted, turn_refused=refused)  # the turns that refuted it (the refit fits none)
         support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0)  # what pins each step to frame 0
         return MotionFit(M, kept, n0, qual, support, refuted=bool(refuted))
 

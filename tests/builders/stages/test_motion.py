@@ -231,4 +231,5 @@ def test_turns_the_depth_refuses_refute_the_symmetry_and_the_clip_is_fitted_agai
     assert fit.refuted == (refused_steps == 2)
     assert seen == (["axis_symmetric", "ok"] if fit.refuted else ["axis_symmetric"])
     assert fit.quality["turn_refused"].sum() == refused_steps  # what refuted it is kept with the refit
+    assert fit.quality["turn_fitted"].sum() == 20
     assert not TrackedMotion(refute_share=None).fit(clip, x).refuted
