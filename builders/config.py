@@ -1,6 +1,7 @@
 """Pipeline configuration: which backend each stage uses with which parameters, as frozen dataclasses.
 
-Presets: ``egotraj`` (default; keyframe registration, support-plane depth calibration, refined rotations),
+Presets: ``egotraj`` (default; the clip's own camera poses where it has them (Aria MPS, HOT3D), keyframe
+registration where not, support-plane depth calibration, refined rotations),
 ``paper`` (the registration parameters the paper states) and ``release`` (what the official code ran). A
 YAML file or dict (``--backends FILE``) overrides parts of a preset::
 
@@ -79,7 +80,7 @@ class PipelineConfig:
     segment: StageConfig = StageConfig("given")
     depth: StageConfig = StageConfig("sensor")
     track: StageConfig = StageConfig("lk")
-    camera: StageConfig = StageConfig("registration", {"preset": "egotraj"})
+    camera: StageConfig = StageConfig("auto", {"preset": "egotraj"})
     calibrate: StageConfig = StageConfig("plane")
     motion: StageConfig = StageConfig("tracks")
     curate: CurationConfig = CurationConfig()

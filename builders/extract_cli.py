@@ -49,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from egotraj_builders.config import load_config, read_overrides
     from egotraj_builders.model_refs import with_env_defaults
     from egotraj_builders.pipeline import extract
+    from egotraj_builders.records import backends_used
 
     o3d.utility.set_max_threads(1)  # deterministic results (threaded reductions are not)
     clip = read_clip(args.clip_dir, camera_poses=args.camera_poses)
@@ -68,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
               f"no trajectory written{stale}", file=sys.stderr)
         return 4
     doc = res.to_json()
-    doc.update(preset=args.preset, backends=cfg.backend_names(), params_hash=cfg.params_hash(),
+    doc.update(preset=args.preset, backends=backends_used(cfg, res.quality), params_hash=cfg.params_hash(),
                timings_s=res.timings)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1))

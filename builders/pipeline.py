@@ -190,7 +190,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     if fit.motions is None:
         res.dropped = curate.Drop("track", fit.drop)
         return res
-    res.quality = {"reg_fitness": cam.fitness, "reg_rmse": cam.rmse, "track_kept": fit.track_kept, **fit.quality}
+    res.quality = {"reg_fitness": cam.fitness, "reg_rmse": cam.rmse, "camera_source": cam.source,
+                   "track_kept": fit.track_kept, **fit.quality}
     _calibration_quality(res)
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask,
                                track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,

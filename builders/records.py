@@ -12,6 +12,14 @@ from egotraj_data.schema import validate
 from egotraj_data.text import extract_verb, normalize_description
 
 
+def backends_used(cfg, quality: dict) -> dict[str, str]:
+    """Stage -> the backend that ran: the config's, with ``auto`` cameras resolved (``given`` or ``registration``)."""
+    names = cfg.backend_names()
+    if names.get("camera") == "auto" and "camera_source" in quality:
+        names["camera"] = quality["camera_source"]
+    return names
+
+
 def make_record(task, res, cfg, *, jpeg_quality: int = 90) -> dict:
     """A validated record from ``res`` (:class:`~egotraj_builders.pipeline.Extraction`, not dropped).
 
@@ -42,7 +50,7 @@ def make_record(task, res, cfg, *, jpeg_quality: int = 90) -> dict:
         "seg_score": float(res.seg_score), "pipeline_version": __version__,
         "quality": res.symmetry.quality if res.symmetry is not None else "ok",
         "symmetry_axis": np.asarray(res.symmetry.axis if res.symmetry is not None else np.zeros(3), np.float32),
-        "backends": json.dumps(cfg.backend_names(), sort_keys=True), "params_hash": cfg.params_hash(),
+        "backends": json.dumps(backends_used(cfg, q), sort_keys=True), "params_hash": cfg.params_hash(),
     }
     validate(rec, where=task.key)
     return rec

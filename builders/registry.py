@@ -172,6 +172,7 @@ TRACK = Registry("track", {
     "none": f"{_S}.track:NoTracks",
 })
 CAMERA = Registry("camera", {
+    "auto": f"{_S}.camera:AutoCamera",
     "given": f"{_S}.camera:GivenCameraPoses",
     "registration": f"{_S}.camera:RegistrationCamera",
 })

@@ -2,7 +2,8 @@
 
 ``given`` takes metric poses from outside the images (Aria MPS, HOT3D's headset, ``--camera-poses``);
 ``registration`` estimates them from RGB-D point clouds (FPFH + RANSAC + colored ICP,
-:mod:`egotraj_builders.stages.registration`). Both return :class:`CameraMotion`; ``metric`` says whether the
+:mod:`egotraj_builders.stages.registration`); ``auto`` (the ``egotraj`` preset's) takes the clip's poses where
+it has them and registers where it has none. Both return :class:`CameraMotion`; ``metric`` says whether the
 poses are metric and independent of the depth, which lets the depth calibration measure the plane's distance.
 """
 
@@ -17,12 +18,16 @@ from egotraj_builders.stages.registration import PRESETS, register_sequence
 
 @dataclass
 class CameraMotion:
-    """Poses (T, 4, 4) ``T_first_from_t`` (metres), per-step fitness and inlier RMSE (m), and provenance."""
+    """Poses (T, 4, 4) ``T_first_from_t`` (metres), per-step fitness and inlier RMSE (m), and provenance.
+
+    ``source``: ``given`` (poses from outside the images) or ``registration`` (estimated from the depth).
+    """
 
     poses: np.ndarray
     fitness: np.ndarray
     rmse: np.ndarray
     metric: bool
+    source: str = "given"
 
 
 def dynamic_masks(uv: np.ndarray, visible: np.ndarray, shape: tuple[int, int], dilate: int) -> np.ndarray:
@@ -82,4 +87,19 @@ class RegistrationCamera:
         if depth is None:
             raise ValueError("camera registration needs depth (from the depth stage)")
         poses, fit, rmse = register_sequence(clip.rgb, depth, clip.K, dynamic, self.params, progress)
-        return CameraMotion(poses, fit, rmse, metric=False)
+        return CameraMotion(poses, fit, rmse, metric=False, source="registration")
+
+
+class AutoCamera(RegistrationCamera):
+    """The clip's own camera poses where it has them (Aria MPS, HOT3D, ``--camera-poses``), else registration.
+
+    Poses from outside the images are metric and independent of the depth: the scale of the trajectory and the
+    depth calibration's plane distance then come from them, not from a monocular estimate. The arguments are
+    registration's (:class:`RegistrationCamera`), used for clips without poses.
+    """
+
+    def estimate(self, clip, depth=None, dynamic=None, progress=None) -> CameraMotion:
+        """``given`` where ``clip.camera_poses`` exists, else ``registration``."""
+        if clip.camera_poses is not None:
+            return GivenCameraPoses().estimate(clip)
+        return super().estimate(clip, depth, dynamic, progress)

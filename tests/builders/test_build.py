@@ -65,12 +65,14 @@ def test_build_outputs_and_records_against_truth(dataset, raw):
             np.testing.assert_allclose(r["camera_poses"], np.linalg.inv(cam[0]) @ cam, atol=1e-4)
         else:
             assert b["depth"] == "oracle" and b["segment"] == "oracle" and b["motion"] == "tracks"
+            assert b["camera"] == "given"  # the take has MPS poses: the default camera takes them, not registration
             take = r["key"].split("_")[1]
             sc = next(p for p in (raw / "ee" / "ground_truth").iterdir() if p.name.replace("_", "-") == take)
             act, cam, obj = sidecar(sc, r)
             pos, _ = true_motion(cam, obj, r["positions"][0].astype(float))
             ee_errs.append(np.linalg.norm(r["positions"] - pos, axis=1).mean())
-            np.testing.assert_allclose(r["camera_poses"], np.linalg.inv(cam[0]) @ cam, atol=0.03)
+            np.testing.assert_allclose(r["camera_poses"], np.linalg.inv(cam[0]) @ cam, atol=1e-4)  # MPS, interpolated
+            np.testing.assert_array_equal(r["reg_fitness"], 1)
         assert act["text"] == r["action_description"]
     assert ee_errs and np.median(ee_errs) < 0.02, ee_errs  # 128² video: a loose bound
 
