@@ -18,8 +18,18 @@ Symmetric objects (cans, bottles, bowls): GD is also split into the part about t
 at the object's axis ("ADE obs"): the trajectory's point, the centroid of the first frame's visible points, lies
 off the axis, so an error in that turn moves it.
 
+Sources: ``clip`` (default) renders the synthetic clip layout (the take's own pinhole camera, JPEG frames, one
+action). ``egoexo4d`` renders, per seed, a raw Ego-Exo4D root of one take in the release's formats (Aria's
+FISHEYE624 lens on the sideways sensor, an MP4, MPS ``closed_loop_trajectory.csv`` and
+``online_calibration.jsonl``, ``timesync.csv``) and reads it as a build does: the reader undistorts and
+windows the frames, the cameras come from MPS (``given``) or registration, and the sidecar's depth and
+instances are mapped into the reader's pixels for the oracle backends only. One run per description of the
+take; its truth comes from the sidecar (``Sidecar.trajectory``).
+
 Run: ``python benchmarks/extraction_accuracy.py --protocol heldout --clips 20 --levels 0 0.01 0.02 0.05
---jobs 2 --workdir /tmp/acc``; per-run results are cached in the workdir, so a stopped run resumes.
+--jobs 2 --workdir /tmp/acc [--source egoexo4d]``; per-run results are cached in the workdir, keyed by the
+seed, level, mode, preset and ``--override`` (not by the code: use a fresh workdir after a change), so a
+stopped run resumes.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ import argparse
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -100,25 +111,55 @@ def axis_point_errors(positions: np.ndarray, R_est: np.ndarray, gt: dict) -> np.
     return np.linalg.norm(est - true, axis=1)
 
 
-def run_one(job: tuple) -> dict:
-    """One (clip, level, mode) run: render the clip if needed, extract, score; cached as JSON in the workdir."""
+def run_one(job: tuple) -> list[dict]:
+    """One (clip or raw take, level, mode) run: render if needed, extract, score; cached as JSON in the workdir."""
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)  # one core, and deterministic (threaded reductions are not)
-    work, protocol, seed, size, level, mode, preset, extra, lead_in = job
+    work, source, protocol, seed, size, level, mode, preset, extra, lead_in = job
     tag = hashlib.sha256(json.dumps(extra, sort_keys=True).encode()).hexdigest()[:8] if extra else ""
-    lead = f"-lead{lead_in:g}" if lead_in else ""
-    cache = Path(work) / "runs" / f"{protocol}-{seed}-{level:g}-{mode}-{preset}{lead}{tag and '-' + tag}.json"
+    lead = f"-lead{lead_in:g}" if lead_in and source == "clip" else ""
+    name = f"{protocol}-{seed}" if source == "clip" else f"{source}-{protocol}-{seed}"
+    cache = Path(work) / "runs" / f"{name}-{level:g}-{mode}-{preset}{lead}{tag and '-' + tag}.json"
     if cache.exists():
-        return json.loads(cache.read_text())
-    d = Path(work) / f"{protocol}-clip{seed}{lead}"
+        rows = json.loads(cache.read_text())
+        return rows if isinstance(rows, list) else [rows]
+    depth = {"backend": "oracle", "params": {"noise_level": level, "seed": seed,
+                                              "family": "heldout" if protocol == "heldout" else "tuning"}}
+    over = {**extra, "depth": depth}
+    rows = (clip_runs if source == "clip" else raw_runs)(Path(work), protocol, seed, size, mode, preset, over, lead_in)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_suffix(".tmp")
+    tmp.write_text(json.dumps(rows))
+    tmp.replace(cache)
+    return rows
+
+
+def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
+    """The benchmark's row for one extraction ``res`` against the ground truth dict ``gt``."""
+    sc = res.quality.get("object_scale") or {}
+    plane = res.quality.get("photometric_plane") or {}
+    row = {"seed": seed, "verb": gt["verb"], "object_scale": sc.get("scale"), "object_scale_reason": sc.get("reason"),
+           "depth_scale": res.quality.get("depth_scale"), "plane_disagreement": plane.get("disagreement"),
+           "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")), "s_per_frame": seconds / n_frames,
+           "n_frames": n_frames, "kept": res.positions is not None and res.dropped is None,
+           "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
+           "detected": None if res.symmetry is None else res.symmetry.quality}
+    if res.positions is not None:
+        row.update(errors(res, gt))
+    return row
+
+
+def clip_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset: str, over: dict,
+              lead_in: float) -> list[dict]:
+    """The synthetic clip layout (pinhole frames, the take's own camera): one clip of one action."""
+    lead = f"-lead{lead_in:g}" if lead_in else ""
+    d = work / f"{protocol}-clip{seed}{lead}"
     if not (d / "ground_truth.json").exists():
         write_clip(d, seed, TakeConfig(width=size, height=size, scene=protocol), lead_in_s=lead_in, source_frames=True,
                    progress=False)
     gt = json.loads((d / "ground_truth.json").read_text())
     clip = read_clip(d)
-    family = "heldout" if protocol == "heldout" else "tuning"
-    over = {**extra, "depth": {"backend": "oracle", "params": {"noise_level": level, "seed": seed, "family": family}}}
     if mode == "given":
         clip = replace(clip, T_world_camera=np.asarray(gt["camera_poses"]))
         if clip.lead_in is not None:  # the lead-in's true poses, in the same (first action frame's) world
@@ -126,19 +167,46 @@ def run_one(job: tuple) -> dict:
         over["camera"] = {"backend": "given"}
     t0 = time.perf_counter()
     res = extract(clip, load_config(preset, over))
-    sc = res.quality.get("object_scale") or {}
-    row = {"seed": seed, "verb": gt["verb"], "object_scale": sc.get("scale"), "object_scale_reason": sc.get("reason"), "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")),
-           "s_per_frame": (time.perf_counter() - t0) / clip.n_frames, "n_frames": clip.n_frames,
-           "kept": res.positions is not None and res.dropped is None,
-           "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
-           "detected": None if res.symmetry is None else res.symmetry.quality}
-    if res.positions is not None:
-        row.update(errors(res, gt))
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_suffix(".tmp")
-    tmp.write_text(json.dumps(row))
-    tmp.replace(cache)
-    return row
+    return [score(res, gt, seed, clip.n_frames, time.perf_counter() - t0)]
+
+
+def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset: str, over: dict,
+             lead_in: float) -> list[dict]:
+    """A raw Ego-Exo4D root of one take, read as a build reads it: one run per description.
+
+    The take is rendered through Aria's fisheye into an MP4 with MPS poses and ``timesync.csv``; the reader
+    undistorts, windows (t ± 2 s) and times the frames, and the sidecar's depth and instances are mapped
+    into its pixels for the oracle backends, as a build does (``builders/build.py``). ``given``: the
+    cameras from MPS; ``registration``: estimated. The lead-in comes from the window (``lead_in_s`` of the
+    preset), not from ``lead_in``.
+    """
+    from egotraj_builders.build import BuildConfig, attach_truth, pipeline_config
+    from egotraj_builders.readers.egoexo4d import EgoExo4DReader
+    from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d
+    from egotraj_builders.synthetic.sidecar import Sidecar
+
+    d = work / f"{protocol}-egoexo4d{seed}"
+    if not (d / "takes.json").exists():
+        tmp = work / f".{d.name}.{os.getpid()}.tmp"  # another process may render the same take
+        write_egoexo4d(tmp, 1, seed, TakeConfig(width=size, height=size, scene=protocol), progress=False)
+        try:
+            tmp.rename(d)
+        except OSError:  # it did first: same bytes
+            shutil.rmtree(tmp)
+    reader = EgoExo4DReader(d)
+    over["camera"] = {"backend": "given" if mode == "given" else "registration"}
+    pcfg = pipeline_config(BuildConfig(preset=preset, overrides=over), reader, sidecar=True)
+    rows = []
+    for task in [t for tasks in reader._split_generators().values() for t in tasks]:
+        clip = attach_truth(reader.load_clip(task), task, reader)
+        sc = Sidecar(task.sidecar)
+        action = sc.action_near(task.timestamp)
+        t0 = time.perf_counter()
+        res = extract(clip, pcfg)
+        seconds = time.perf_counter() - t0
+        gt = sc.trajectory(res.clip, action) if res.clip is not None else {"verb": action["verb"]}
+        rows.append({**score(res, gt, seed, res.clip.n_frames, seconds), "key": task.key})
+    return rows
 
 
 def summarise(rs: list[dict]) -> dict:
@@ -177,6 +245,9 @@ def _ranges(seeds: list[int]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--protocol", choices=sorted(FIRST_SEED), default="tuning")
+    ap.add_argument("--source", choices=("clip", "egoexo4d"), default="clip", help="clip: the synthetic clip layout "
+                    "(pinhole, the take's camera); egoexo4d: a raw root in the release's format per seed (fisheye MP4, "
+                    "MPS poses, timesync), read by the build's reader, one run per description")
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")
     ap.add_argument("--override", type=json.loads, default={}, help='pipeline overrides, JSON: \'{"motion": '
@@ -195,16 +266,18 @@ def main() -> None:
     seeds = args.seeds or list(range(FIRST_SEED[args.protocol], FIRST_SEED[args.protocol] + args.clips))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
-    jobs = [(str(work), args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in) for s in seeds
-            for lv in args.levels for m in args.modes]
+    jobs = [(str(work), args.source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
+            for lv in args.levels for m in args.modes for s in seeds]  # seeds inner: runs at once are on other clips
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(tqdm(pool.map(run_one, jobs), total=len(jobs), desc="extract"))
     rows: dict[tuple, list] = {}
-    for job, r in zip(jobs, results):
-        rows.setdefault((job[4], job[5]), []).append(r)
+    for job, rs in zip(jobs, results):
+        rows.setdefault((job[5], job[6]), []).extend(rs)
     label = "held out (no method choice made on these)" if args.protocol == "heldout" else "tuning seeds"
-    print(f"{args.protocol}: {len(seeds)} clips (seeds {_ranges(seeds)}, {label}) at {args.size}², preset "
-          f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, lead-in {args.lead_in:g} s, "
+    what = "clips" if args.source == "clip" else "raw Ego-Exo4D takes (fisheye MP4, MPS; a run per description)"
+    lead = f"lead-in {args.lead_in:g} s" if args.source == "clip" else "the window's lead-in"
+    print(f"{args.protocol}: {len(seeds)} {what} (seeds {_ranges(seeds)}, {label}) at {args.size}², preset "
+          f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, {lead}, "
           "one core per run; "
           "mean / worst clip over the clips curation keeps")
     print("GD obs: GD with a symmetric object's turn about its axis left out (the part its shape shows); ADE obs: "

@@ -96,3 +96,29 @@ class Sidecar:
         return Truth(depth=self.depth(frames, rectify), instances=self.instance_maps(frames, rectify),
                      object_instance=self.instances[action["body"]]["instance_id"], hand_instance=hand,
                      span=(action["start_s"], action["end_s"]), text=action["text"])
+
+    def trajectory(self, clip, action: dict) -> dict:
+        """The true trajectory of ``clip`` (a reader's clip with this sidecar's truth attached) for ``action``.
+
+        By the definitions of ``docs/ground_truth.md``, in the clip's first-frame camera coordinates (metres):
+        the centroid of the object points visible in the clip's first frame (the truth's depth and instances,
+        already mapped into the clip's pixels, with ``clip.K``) moved by the object's true motion, the rotation
+        since t = 0 and ``T_first_from_t``; ``symmetric`` and ``symmetry_axis`` (local z, first-frame camera) as
+        in the clip layout's ``ground_truth.json``. Poses are the upright camera's (:attr:`camera`).
+        """
+        from egotraj_builders.synthetic import truth
+        from egotraj_builders.synthetic.heldout import SYMMETRIC
+
+        if clip.truth is None or clip.truth.depth is None:
+            raise ValueError(f"{self.root}: the clip has no truth attached (attach the sidecar's first)")
+        body = self.instances[action["body"]]
+        b = [r["name"] for r in self.gt["instances"]].index(action["body"])
+        frames = np.asarray(clip.frames, int)
+        cam, obj = self.camera[frames], self.objects[frames, b]
+        pts = truth.visible_points(clip.truth.depth[0], clip.truth.instances[0], body["instance_id"], clip.K)
+        centroid = pts.mean(0) if len(pts) else np.full(3, np.nan)
+        out = {k: v.tolist() for k, v in truth.trajectory(cam, obj, centroid).items()}
+        out.update(verb=action["verb"], category=body["category"], symmetric=body["category"] in SYMMETRIC,
+                   symmetry_axis=(cam[0, :3, :3].T @ obj[0, :3, 2]).tolist(), T_world_camera=cam.tolist(),
+                   T_world_object=obj.tolist(), n_visible_points=len(pts))
+        return out

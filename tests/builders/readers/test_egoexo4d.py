@@ -120,3 +120,29 @@ def test_without_mps_files_a_clip_has_no_given_poses(real, tmp_path):
     reader = EgoExo4DReader(ee)
     task = next(t for ts in reader._split_generators().values() for t in ts)
     assert reader.load_clip(task).camera_poses is None  # registration estimates them then
+
+
+def test_the_sidecar_gives_a_readers_clip_its_true_trajectory(raw):
+    """``Sidecar.trajectory``: the truth the raw-format accuracy benchmark scores against, in the clip's frames."""
+    from egotraj_builders.build import attach_truth
+    from egotraj_builders.synthetic.sidecar import Sidecar
+
+    from egotraj_data.geometry import backproject_depth, rotvec_to_matrix
+
+    reader = EgoExo4DReader(raw / "ee")
+    task = next(t for ts in reader._split_generators().values() for t in ts)
+    clip = attach_truth(reader.load_clip(task), task, reader).select(np.arange(5, 25))  # a span inside the window
+    sc = Sidecar(task.sidecar)
+    action = sc.action_near(task.timestamp)
+    gt = sc.trajectory(clip, action)
+    pts, valid = backproject_depth(clip.truth.depth[0], clip.K)
+    c0 = pts[valid & (clip.truth.instances[0] == sc.instances[action["body"]]["instance_id"])].mean(0)
+    np.testing.assert_allclose(gt["positions"][0], c0, atol=1e-9)  # the centroid of the clip's first frame
+    with np.load(raw / "ee" / "ground_truth" / task.take_name / "poses.npz") as z:
+        cam = z["camera"][clip.frames]
+        obj = z["objects"][clip.frames, [r["name"] for r in sc.gt["instances"]].index(action["body"])]
+    np.testing.assert_allclose(gt["camera_poses"], np.linalg.inv(cam[0]) @ cam, atol=1e-9)
+    M = np.linalg.inv(cam[0]) @ obj[-1] @ np.linalg.inv(obj[0]) @ cam[0]  # the object's motion, first camera
+    np.testing.assert_allclose(rotvec_to_matrix(np.asarray(gt["rotvecs"][-1])), M[:3, :3], atol=1e-6)
+    np.testing.assert_allclose(gt["positions"][-1], M[:3, :3] @ c0 + M[:3, 3], atol=1e-9)
+    assert len(gt["positions"]) == clip.n_frames and gt["n_visible_points"] > 0
