@@ -34,7 +34,7 @@ def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tupl
 def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: np.ndarray, mask0: np.ndarray, *,
                  blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 8, erode_px: int = 2, max_pixels: int = 8000,
                  min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.3,
-                 max_rel_sd: float = 0.004) -> tuple[float | None, dict]:
+                 max_rel_sd: float = 0.004, max_offset_change: float | None = 0.015) -> tuple[float | None, dict]:
     """The factor ``s`` that makes the object's first-frame depth metric, from frames where it is at rest.
 
     Frame 0 of ``images`` is the first frame of the action (where ``depth0`` and ``mask0`` are); frames 1..
@@ -47,8 +47,16 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
 
     Only the camera's translation makes ``s`` observable. The fit is refused, returning ``(None, report)``:
     with fewer than ``min_frames`` lead-in frames, a largest camera translation below ``min_baseline``
-    (metres), fewer than ``min_pixels`` usable pixels, ``|s - 1| > max_change``, or a relative standard
-    error above ``max_rel_sd``.
+    (metres), fewer than ``min_pixels`` usable pixels, ``|s - 1| > max_change``, a relative standard
+    error above ``max_rel_sd``, or an ``s`` that moves by more than ``max_offset_change`` (relative) when
+    frame 0's pixels may also shift as a whole.
+
+    That last test is for video. Frame 0 is the reference of every comparison, so whatever displaces its
+    content against the lead-in's (a codec's motion compensation, an object that had begun to move) biases
+    ``s`` alike in every frame, as ``1 / baseline``; a 2D shift of frame 0, fitted with ``s``, takes that
+    pattern up. Where the two fits disagree, ``s`` was reading a displacement, not the depth. On the
+    synthetic Ego-Exo4D MP4s (tuning takes, exact depth) the fits accepted before erred by 1.3 % on average
+    and up to 6.3 %; of those the test keeps, 0.6 %.
 
     Args:
         images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey): the first action frame, then the lead-in frames.
@@ -68,17 +76,20 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
             was larger (tuning seed 78 at 3.5 %: ``s`` 0.909, the truth 0.906; a first-frame centroid 5.9 cm
             off), and so wherever it mattered most.
         max_rel_sd: largest accepted relative standard error of ``s``.
+        max_offset_change: largest accepted relative change of ``s`` when frame 0 may also shift (None: not
+            tested).
 
     Returns:
         ``(s or None, report)``; the report has ``scale`` (the fitted ``s``, also when refused), ``rel_sd``,
-        ``pixels``, ``frames``, ``baseline_m`` and ``reason`` (why it was refused, "" when accepted).
+        ``pixels``, ``frames``, ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not
+        tested) and ``reason`` (why it was refused, "" when accepted).
     """
     import cv2
 
     T = len(images)
     base = float(np.linalg.norm(poses[1:, :3, 3], axis=1).max(initial=0.0))
     report = {"scale": float("nan"), "rel_sd": float("nan"), "pixels": 0, "frames": T - 1, "baseline_m": base,
-              "reason": ""}
+              "offset_scale": float("nan"), "reason": ""}
 
     def refuse(reason: str):
         report["reason"] = reason
@@ -91,30 +102,58 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     vv, uu = _object_pixels(depth0, mask0, erode_px)
     if len(uu) < min_pixels:
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
-    pts = backproject_pixels(np.stack([uu, vv], 1).astype(float), depth0[vv, uu].astype(float), K)  # (N, 3)
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
-    inv = np.linalg.inv(poses)  # camera t from first
-    frames = list(range(1, T))
-    s, A, wrss, used = 1.0, np.zeros((1, 1)), 0.0, 0
-    for sigma in blurs:
-        g, gx, gy = (dict(enumerate(a)) for a in blurred_frames(gray, sigma))
-        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
-        P0, I0 = pts[keep], g[0][vv[keep], uu[keep]]
-        for _ in range(iters):
-            A, b, wrss, used = photometric_normal_equations(s * P0, P0[:, :, None], I0, frames, (g, gx, gy), inv, K)
-            if used < min_pixels or A[0, 0] <= 0:
-                return refuse(f"{used} usable pixel measurements, fewer than {min_pixels}")
-            delta = -b[0] / A[0, 0]
-            s += float(np.clip(delta, -0.02, 0.02))  # at most 2 % a step: no leap where the cost is flat
-            if abs(delta) < 1e-6:
-                break
-    rel_sd = float(np.sqrt(wrss / max(used - 1, 1) / A[0, 0]) / s)
-    report.update(scale=s, rel_sd=rel_sd, pixels=int(len(P0)))
+    fit = _fit_scale(gray, K, np.linalg.inv(poses), depth0, (vv, uu), blurs, iters, max_pixels, min_pixels)
+    if fit is None:
+        return refuse(f"fewer than {min_pixels} usable pixel measurements")
+    s, rel_sd, n_px = fit
+    report.update(scale=s, rel_sd=rel_sd, pixels=n_px)
     if abs(s - 1) > max_change:
         return refuse(f"scale {s:.4f} departs from 1 by more than {max_change}")
     if rel_sd > max_rel_sd:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
+    if max_offset_change is not None:
+        moved = _fit_scale(gray, K, np.linalg.inv(poses), depth0, (vv, uu), blurs, iters, max_pixels, min_pixels,
+                           offset=True)
+        report["offset_scale"] = float("nan") if moved is None else moved[0]
+        if not abs(report["offset_scale"] / s - 1) <= max_offset_change:
+            return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "
+                          f"{max_offset_change} apart)")
     return s, report
+
+
+def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False):
+    """Gauss-Newton on ``s`` (and, with ``offset``, frame 0's 2D shift in pixels): ``(s, rel. sd, pixels)`` or None.
+
+    ``inv``: ``T_t_from_first`` per frame; ``pix``: ``(v, u)`` of the measured pixels of frame 0.
+    """
+    vv, uu = pix
+    d = depth0[vv, uu].astype(float)
+    rays = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # (N, 3), z = 1
+    k = 3 if offset else 1
+    theta, frames = np.array([1.0, 0.0, 0.0]), list(range(1, len(gray)))
+    A, wrss, used, n_px = np.zeros((k, k)), 0.0, 0, 0
+    for sigma in blurs:
+        g, gx, gy = (dict(enumerate(a)) for a in blurred_frames(gray, sigma))
+        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
+        dk, rk, I0, n_px = d[keep], rays[keep], g[0][vv[keep], uu[keep]], len(keep)
+        for _ in range(iters):
+            r = rk + np.array([theta[1] / K[0, 0], theta[2] / K[1, 1], 0.0])  # frame 0's pixels, shifted
+            J = np.zeros((len(dk), 3, 3))
+            J[:, :, 0] = dk[:, None] * r
+            J[:, 0, 1], J[:, 1, 2] = theta[0] * dk / K[0, 0], theta[0] * dk / K[1, 1]
+            A, b, wrss, used = photometric_normal_equations(theta[0] * J[:, :, 0], J[:, :, :k], I0, frames,
+                                                            (g, gx, gy), inv, K)
+            if used < min_pixels or A[0, 0] <= 0:
+                return None
+            delta = -np.linalg.lstsq(A, b, rcond=None)[0]
+            delta[0] = np.clip(delta[0], -0.02, 0.02)  # at most 2 % a step: no leap where the cost is flat
+            theta[:k] += np.r_[delta[:1], np.clip(delta[1:], -0.5, 0.5)]  # and half a pixel
+            if np.abs(delta).max() < 1e-6:
+                break
+    with np.errstate(all="ignore"):
+        var = np.linalg.pinv(A)[0, 0] * wrss / max(used - k, 1)
+    return float(theta[0]), float(np.sqrt(max(var, 0.0)) / theta[0]), n_px
 
 
 def correction_field(mask: np.ndarray, s: float, spread: float | None = 1.0) -> np.ndarray:

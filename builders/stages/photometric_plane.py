@@ -98,7 +98,8 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
                       depth: np.ndarray, moving: np.ndarray, *, frame_step: int = 2, max_pixels: int = 20000,
                       blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
                       edge_px: int = 6, min_pixels: int = 2000, max_change: float = 0.1,
-                      max_rel_sd: float = 0.005) -> tuple[tuple[np.ndarray, float] | None, dict]:
+                      max_rel_sd: float = 0.005, max_disagreement: float | None = 0.015,
+                      ) -> tuple[tuple[np.ndarray, float] | None, dict]:
     """The support plane in metric units, from the images and metric camera poses.
 
     A first-frame pixel ``x`` on the plane ``m·X = 1`` (``m = n / d``) is the point ``X = r / (m·r)``
@@ -114,6 +115,15 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     is rejected, returning ``(None, report)``, when fewer than ``min_pixels`` pixels are usable, when the
     plane's distance at the object moves by more than ``max_change``, or when its relative standard
     error exceeds ``max_rel_sd`` (a camera that only rotates).
+
+    Video: the same fit with the last compared frame as the reference must agree within
+    ``max_disagreement`` (relative plane depth at the object; None: not checked). A video codec moves
+    content by fractions of a pixel from frame to frame (motion compensation, skipped blocks); the fit
+    reads that as parallax, with a standard error that knows nothing of it. On the synthetic Ego-Exo4D
+    MP4s at exact depth it put the plane up to 9 % off with a relative standard error of 0.2 %; the
+    uncompressed frames of the same take gave 0.5 %. An error of the reference frame's shifts all of
+    its comparisons alike, so two references tell it: on the tuning takes the two agreed within 1.2 % (one
+    take in 24 at 2.0 %), on the ones they disagreed the plane was 4-9 % off.
 
     Assumptions: a textured, roughly Lambertian support surface (a gain and bias per frame absorb
     exposure changes), rectified pinhole frames (``K``), global shutter. A texture-less or glossy table
@@ -135,39 +145,84 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         min_pixels: fewest usable pixels for a fit.
         max_change: largest accepted relative change of the plane's distance at the object.
         max_rel_sd: largest accepted relative standard error of ``d``.
+        max_disagreement: largest accepted relative difference of the two references' plane depth at the object.
 
     Returns:
-        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd`` and ``change``.
+        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd``, ``change`` and
+        ``disagreement`` (NaN when not checked).
     """
-    import cv2
-
     n, d = np.asarray(plane[0], float), float(plane[1])
     if d < 0:
         n, d = -n, -d
-    T, H, W = depth.shape
-    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan")}
-    vv, uu = _table_pixels(depth[0], K, (n, d), moving[0], band, edge_px)
-    if len(uu) < min_pixels or T < 2:
-        return None, report
-    rays_all = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # z = 1
-    inv = np.linalg.inv(poses)  # camera t from first
+    T = len(depth)
+    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan"), "disagreement": float("nan")}
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
-    used_frames = [0, *frames]  # only these are converted, blurred and kept (memory: 3 float maps a frame)
+    opts = dict(max_pixels=max_pixels, blurs=blurs, iters=iters, band=band, edge_px=edge_px, min_pixels=min_pixels)
+    fit = _fit_plane(images, K, poses, (n, d), depth, moving, [0, *frames], **opts)
+    if fit is None:
+        return None, report
+    m, A, wrss, used, n_px = fit
+    (n_new, d_new), rel_sd, change = _fit_uncertainty(m, A, wrss, used, (n, d), moving[0], K)
+    report.update(pixels=n_px, frames=len(frames), rel_sd=float(rel_sd), change=float(change))
+    if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
+        return None, report
+    if max_disagreement is not None:
+        report["disagreement"] = _reverse_disagreement(images, K, poses, (n, d), (n_new, d_new), depth, moving,
+                                                       [0, *frames], opts)
+        if not report["disagreement"] <= max_disagreement:
+            return None, report
+    return (n_new, float(d_new)), report
+
+
+def _fit_plane(images, K, poses, plane, depth, moving, used_frames: list[int], *, max_pixels, blurs, iters, band,
+               edge_px, min_pixels):
+    """``(m, A, weighted RSS, pixels used, measurements)`` of the fit with ``used_frames[0]`` as the reference.
+
+    ``poses`` are ``T_ref_from_t`` and ``plane`` is in the reference's coordinates; None when too few pixels.
+    """
+    import cv2
+
+    ref = used_frames[0]
+    n, d = plane
+    vv, uu = _table_pixels(depth[ref], K, (n, d), moving[ref], band, edge_px)
+    if len(uu) < min_pixels or len(used_frames) < 2:
+        return None
+    rays_all = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # z = 1
+    inv = np.linalg.inv(poses)  # camera t from the reference
     gray = np.stack([cv2.cvtColor(images[t], cv2.COLOR_RGB2GRAY) if images[t].ndim == 3 else images[t]
-                     for t in used_frames])
+                     for t in used_frames])  # only these are converted, blurred and kept (3 float maps a frame)
     m, A, wrss, used, r = n / d, np.zeros((3, 3)), 0.0, 0, rays_all[:0]
     for sigma in blurs:
         g, gx, gy = (dict(zip(used_frames, a)) for a in blurred_frames(gray, sigma))
-        keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
-        r, I0 = rays_all[keep], g[0][vv[keep], uu[keep]]
-        m, A, wrss, used = _gauss_newton(m, r, I0, frames, (g, gx, gy), inv, K, moving, depth, iters, min_pixels)
+        keep = np.argsort(-np.hypot(gx[ref][vv, uu], gy[ref][vv, uu]), kind="stable")[:max_pixels]
+        r, I0 = rays_all[keep], g[ref][vv[keep], uu[keep]]
+        m, A, wrss, used = _gauss_newton(m, r, I0, used_frames[1:], (g, gx, gy), inv, K, moving, depth, iters,
+                                         min_pixels)
         if m is None:
-            return None, report
-    (n_new, d_new), rel_sd, change = _fit_uncertainty(m, A, wrss, used, (n, d), moving[0], K)
-    report.update(pixels=len(r), frames=len(frames), rel_sd=float(rel_sd), change=float(change))
-    if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
-        return None, report
-    return (n_new, float(d_new)), report
+            return None
+    return m, A, wrss, used, len(r)
+
+
+def _reverse_disagreement(images, K, poses, start, fitted, depth, moving, used_frames: list[int], opts: dict) -> float:
+    """Relative difference at the object between ``fitted`` and the same fit from the last used frame.
+
+    ``start`` and ``fitted`` are ``(n, d)`` planes in first-frame coordinates; inf when the reverse fit fails.
+    """
+    last = used_frames[-1]
+    T_first_last = poses[last]
+    R, t = T_first_last[:3, :3], T_first_last[:3, 3]
+    n, d = start
+    rev = [last, *used_frames[-2::-1]]
+    fit = _fit_plane(images, K, np.linalg.inv(T_first_last) @ poses, (R.T @ n, d - n @ t), depth, moving, rev,
+                     **opts)
+    if fit is None:
+        return float("inf")
+    m_rev = R @ fit[0]  # m·X_last = 1  ->  (R m)·X_first = 1 + (R m)·t
+    m_rev = m_rev / (1 + m_rev @ t)
+    H, W = moving[0].shape
+    ray = backproject_pixels(np.array(_centroid(moving[0]) or (W / 2, H / 2)), 1.0, K)
+    z_fwd, z_rev = fitted[1] / (ray @ fitted[0]), 1.0 / (ray @ m_rev)
+    return float(abs(z_rev - z_fwd) / z_fwd)
 
 
 def _gauss_newton(m, r, I0, frames, grads, inv, K, moving, depth, iters: int, min_pixels: int):

@@ -230,3 +230,49 @@ def test_plane_roughness_measures_how_far_the_depth_bends_the_table():
     assert np.isnan(plane_roughness(exact, K, plane, np.ones_like(mask)))  # no table around the object
     facing = np.full((H, W), 0.5, np.float32)  # a table facing the camera, read exactly: every residual 0
     assert plane_roughness(facing, K, (np.array([0.0, 0.0, 1.0]), 0.5), mask) == 0.0
+
+
+def shifted(image: np.ndarray, du: float, dv: float) -> np.ndarray:
+    """``image`` with its content moved by (du, dv) pixels (bilinear): what a codec does to a frame."""
+    import cv2
+
+    return cv2.warpAffine(image, np.float32([[1, 0, du], [0, 1, dv]]), image.shape[::-1], flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def test_a_displaced_reference_frame_is_not_read_as_the_planes_distance():
+    from egotraj_builders.stages.photometric_plane import photometric_plane
+    from egotraj_builders.stages.support_plane import support_plane
+
+    poses = walk(9, [0.03, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    images[0] = shifted(images[0], 0.15, -0.1)  # frame 0 displaced by a fifth of a pixel: parallax to the fit
+    moving = np.zeros(exact.shape, bool)
+    moving[:, 85:105, 60:80] = True
+    plane = support_plane(exact[0].astype(np.float32), K, moving[0])
+    kw = dict(frame_step=1, min_pixels=500)
+    blind, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, max_disagreement=None,
+                                      **kw)
+    assert blind is not None and abs(report["change"]) > 0.03, report  # 3 % off with a tiny standard error
+    metric, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, **kw)
+    assert metric is None and report["disagreement"] > 0.015, report
+    images[0] = textured_table(poses[:1])[1][0]  # the same frames, frame 0 in place: the two references agree
+    metric, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, **kw)
+    assert metric is not None and report["disagreement"] < 0.002, report
+
+
+def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
+    from egotraj_builders.stages.object_scale import object_scale
+
+    poses = walk(7, [0.02, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    mask = object_mask(80, 95, 25)
+    depth0 = exact[0].astype(np.float32)
+    s, report = object_scale(images, K, poses, depth0, mask)
+    assert s is not None and abs(report["offset_scale"] / s - 1) < 1e-3, report  # nothing displaced: agreed
+    images[0] = shifted(images[0], 0.3, 0.2)  # a codec's displacement, or an object that began to move
+    blind, _ = object_scale(images, K, poses, depth0, mask, max_offset_change=None)
+    assert blind is not None and abs(blind - 1) > 0.02, blind  # taken for a 2 % scale error
+    s, report = object_scale(images, K, poses, depth0, mask)
+    assert s is None and "frame 0 may shift" in report["reason"], report
+    assert abs(report["offset_scale"] - 1) < 0.005, report  # the shift, fitted, leaves the true scale
