@@ -147,9 +147,11 @@ def test_tangent_steps_learn_the_turn_the_description_decides():
     turns = [_turns(12, [0, 0, 1], 0.15), _turns(12, [1, 0, 0], -0.15)]
     poses = torch.tensor(np.stack([pose_features(p, r, cfg) for p, r in turns]))
     text, image = torch.eye(2), torch.zeros(2, 3, 16, 16)
-    opt = torch.optim.Adam(m.parameters(), lr=5e-3)
+    # lr 1e-3 for 600 steps: learned on each of seeds 0-7 (worst 0.11 of 'still'). The earlier 5e-3 for 200 steps
+    # learned it on 2 of seeds 0-3 only, so this test passed or failed with the CPU's float kernels (AMD EPYC: failed)
+    opt = torch.optim.Adam(m.parameters(), lr=1e-3)
     m.train()
-    for _ in range(200):
+    for _ in range(600):
         opt.zero_grad()
         m(text, image, poses)["loss"].backward()
         opt.step()
