@@ -156,6 +156,8 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         n, d = -n, -d
     T = len(depth)
     report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan"), "disagreement": float("nan")}
+    if T < 2:
+        return None, report
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
     opts = dict(max_pixels=max_pixels, blurs=blurs, iters=iters, band=band, edge_px=edge_px, min_pixels=min_pixels)
     fit = _fit_plane(images, K, poses, (n, d), depth, moving, [0, *frames], **opts)
