@@ -204,8 +204,7 @@ def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset:
         t0 = time.perf_counter()
         res = extract(clip, pcfg)
         seconds = time.perf_counter() - t0
-        gt = sc.trajectory(res.clip, action) if res.clip is not None else {"verb": action["verb"]}
-        rows.append({**score(res, gt, seed, res.clip.n_frames, seconds), "key": task.key})
+        rows.append({**score(res, sc.trajectory(res.clip, action), seed, res.clip.n_frames, seconds), "key": task.key})
     return rows
 
 

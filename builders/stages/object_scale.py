@@ -103,7 +103,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if len(uu) < min_pixels:
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
-    fit = _fit_scale(gray, K, np.linalg.inv(poses), depth0, (vv, uu), blurs, iters, max_pixels, min_pixels)
+    inv = np.linalg.inv(poses)  # camera t from first
+    fit = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels)
     if fit is None:
         return refuse(f"fewer than {min_pixels} usable pixel measurements")
     s, rel_sd, n_px = fit
@@ -113,8 +114,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if rel_sd > max_rel_sd:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     if max_offset_change is not None:
-        moved = _fit_scale(gray, K, np.linalg.inv(poses), depth0, (vv, uu), blurs, iters, max_pixels, min_pixels,
-                           offset=True)
+        moved = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, offset=True)
         report["offset_scale"] = float("nan") if moved is None else moved[0]
         if not abs(report["offset_scale"] / s - 1) <= max_offset_change:
             return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "

@@ -122,8 +122,8 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     reads that as parallax, with a standard error that knows nothing of it. On the synthetic Ego-Exo4D
     MP4s at exact depth it put the plane up to 9 % off with a relative standard error of 0.2 %; the
     uncompressed frames of the same take gave 0.5 %. An error of the reference frame's shifts all of
-    its comparisons alike, so two references tell it: on the tuning takes the two agreed within 1.2 % (one
-    take in 24 at 2.0 %), on the ones they disagreed the plane was 4-9 % off.
+    its comparisons alike, so two references tell it: on the 24 tuning takes they agreed within 1.4 %
+    (exact depth and 2 %); on four diagnosis clips they disagreed by 2.6-18 %, where the plane was 0.3-8.7 % off.
 
     Assumptions: a textured, roughly Lambertian support surface (a gain and bias per frame absorb
     exposure changes), rectified pinhole frames (``K``), global shutter. A texture-less or glossy table
@@ -221,10 +221,15 @@ def _reverse_disagreement(images, K, poses, start, fitted, depth, moving, used_f
         return float("inf")
     m_rev = R @ fit[0]  # m·X_last = 1  ->  (R m)·X_first = 1 + (R m)·t
     m_rev = m_rev / (1 + m_rev @ t)
-    H, W = moving[0].shape
-    ray = backproject_pixels(np.array(_centroid(moving[0]) or (W / 2, H / 2)), 1.0, K)
+    ray = _object_ray(moving[0], K)
     z_fwd, z_rev = fitted[1] / (ray @ fitted[0]), 1.0 / (ray @ m_rev)
     return float(abs(z_rev - z_fwd) / z_fwd)
+
+
+def _object_ray(moving0: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """The ray (z = 1, first-frame camera) through the object's mean pixel, or the image centre without one."""
+    H, W = moving0.shape
+    return backproject_pixels(np.array(_centroid(moving0) or (W / 2, H / 2)), 1.0, K)
 
 
 def _gauss_newton(m, r, I0, frames, grads, inv, K, moving, depth, iters: int, min_pixels: int):
@@ -253,12 +258,11 @@ def _fit_uncertainty(m, A, wrss: float, used: int, start: tuple[np.ndarray, floa
     The fitted plane ``(n, d)``, the relative standard error of ``d`` (inf when ``A`` is singular: no
     parallax makes the distance unobservable), and the relative change of the plane's depth at the object.
     """
-    H, W = moving0.shape
     n, d = start
     d_new = 1.0 / np.linalg.norm(m)
     n_new = m * d_new
     grad = -m / np.linalg.norm(m) ** 3  # d d / d m
-    ray = backproject_pixels(np.array(_centroid(moving0) or (W / 2, H / 2)), 1.0, K)
+    ray = _object_ray(moving0, K)
     with np.errstate(all="ignore"):
         ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12
         var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf

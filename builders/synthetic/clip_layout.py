@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 from egotraj_builders.images import depth_png_bytes, jpeg_bytes, png_bytes
 from egotraj_builders.synthetic import truth
-from egotraj_builders.synthetic.heldout import SYMMETRIC
 from egotraj_builders.synthetic.io import JPEG_QUALITY, write_bytes, write_json
 from egotraj_builders.synthetic.noise import MonocularDepthNoise
 from egotraj_builders.synthetic.world import TakeConfig, sample_take
@@ -68,20 +67,19 @@ def write_clip(out: Path, seed: int, config: TakeConfig | None = None, *, fps: f
         write_json(out / "frames.json", {"frames": shown.tolist(), "times": times[shown].tolist()})
     write_json(out / "meta.json", {"fps": fps, "action": act.text, "object": act.object_name,
                                    **({"lead_in_frames": len(lead)} if len(lead) else {})})
-    pts = truth.visible_points(first.depth, first.instance, body.instance_id, K)
-    centroid = pts.mean(0) if len(pts) else np.full(3, np.nan)
-    gt = truth.trajectory(take.camera[frames], take.poses[act.body][frames], centroid)
+    gt = truth.clip_truth(take.camera[frames], take.poses[act.body][frames], first.depth, first.instance,
+                          body.instance_id, K, body.meta.get("category"))
     hand = next((b for b in take.bodies if b.name == "hand"), None)
-    record = {k: v.tolist() for k, v in gt.items()}
+    record = {k: gt[k] for k in ("positions", "rotvecs", "quaternions", "camera_poses")}  # the file's key order
     record.update(frames=frames.tolist(), fps=fps, verb=act.verb, verb_lemma=act.verb_lemma, text=act.text,
                   object_name=act.object_name, is_rigid=act.rigid, object_instance_id=body.instance_id,
-                  hand_instance_id=hand.instance_id if hand else None, n_visible_points=len(pts),
+                  hand_instance_id=hand.instance_id if hand else None, n_visible_points=gt["n_visible_points"],
                   noise_level=noise_level, seed=seed, scene=cfg.scene, category=body.meta.get("category"),
-                  symmetric=body.meta.get("category") in SYMMETRIC,
+                  symmetric=gt["symmetric"],
                   table_tilt_deg=float(np.degrees(np.arccos(np.clip(take.poses["table"][frames[0], 2, 2], -1, 1)))),
                   base_above_table_m=float((np.linalg.inv(take.poses["table"][frames[0]])
                                             @ take.poses[act.body][frames[0]])[2, 3]),
-                  symmetry_axis=(take.camera[frames[0], :3, :3].T @ take.poses[act.body][frames[0], :3, 2]).tolist(),
+                  symmetry_axis=gt["symmetry_axis"],
                   T_world_camera=take.camera[frames].tolist(), T_world_object=take.poses[act.body][frames].tolist(),
                   lead_in_frames=lead.tolist(),
                   lead_in_camera_poses=(np.linalg.inv(take.camera[frames[0]]) @ take.camera[lead]).tolist())

@@ -106,8 +106,7 @@ class Sidecar:
         since t = 0 and ``T_first_from_t``; ``symmetric`` and ``symmetry_axis`` (local z, first-frame camera) as
         in the clip layout's ``ground_truth.json``. Poses are the upright camera's (:attr:`camera`).
         """
-        from egotraj_builders.synthetic import truth
-        from egotraj_builders.synthetic.heldout import SYMMETRIC
+        from egotraj_builders.synthetic.truth import clip_truth
 
         if clip.truth is None or clip.truth.depth is None:
             raise ValueError(f"{self.root}: the clip has no truth attached (attach the sidecar's first)")
@@ -115,10 +114,8 @@ class Sidecar:
         b = [r["name"] for r in self.gt["instances"]].index(action["body"])
         frames = np.asarray(clip.frames, int)
         cam, obj = self.camera[frames], self.objects[frames, b]
-        pts = truth.visible_points(clip.truth.depth[0], clip.truth.instances[0], body["instance_id"], clip.K)
-        centroid = pts.mean(0) if len(pts) else np.full(3, np.nan)
-        out = {k: v.tolist() for k, v in truth.trajectory(cam, obj, centroid).items()}
-        out.update(verb=action["verb"], category=body["category"], symmetric=body["category"] in SYMMETRIC,
-                   symmetry_axis=(cam[0, :3, :3].T @ obj[0, :3, 2]).tolist(), T_world_camera=cam.tolist(),
-                   T_world_object=obj.tolist(), n_visible_points=len(pts))
+        out = clip_truth(cam, obj, clip.truth.depth[0], clip.truth.instances[0], body["instance_id"], clip.K,
+                         body["category"])
+        out.update(verb=action["verb"], category=body["category"], T_world_camera=cam.tolist(),
+                   T_world_object=obj.tolist())
         return out

@@ -12,7 +12,7 @@ import numpy as np
 
 from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, se3_inverse
 
-__all__ = ["relative_motion", "trajectory", "visible_points"]
+__all__ = ["clip_truth", "relative_motion", "trajectory", "visible_points"]
 
 
 def visible_points(depth0: np.ndarray, instance0: np.ndarray, instance_id: int, K: np.ndarray) -> np.ndarray:
@@ -38,3 +38,21 @@ def trajectory(T_world_cam: np.ndarray, T_world_obj: np.ndarray, centroid0: np.n
     R = M[:, :3, :3]
     return {"positions": np.einsum("tij,j->ti", R, centroid0) + M[:, :3, 3], "rotvecs": matrix_to_rotvec(R),
             "quaternions": matrix_to_quat(R), "camera_poses": se3_inverse(T_world_cam[0]) @ T_world_cam}
+
+
+def clip_truth(T_world_cam: np.ndarray, T_world_obj: np.ndarray, depth0: np.ndarray, instance0: np.ndarray,
+               instance_id: int, K: np.ndarray, category: str | None) -> dict:
+    """A clip's ground truth as lists: :func:`trajectory` from its first frame's visible points, and the axis.
+
+    ``T_world_*`` (T, 4, 4) per clip step; ``depth0`` (metres) and ``instance0`` the clip's first frame in its
+    pixels (``K``). Adds ``n_visible_points``, ``symmetric`` (``category`` is a surface of revolution) and
+    ``symmetry_axis`` (the object's local z in first-frame camera coordinates).
+    """
+    from egotraj_builders.synthetic.heldout import SYMMETRIC
+
+    pts = visible_points(depth0, instance0, instance_id, K)
+    centroid = pts.mean(0) if len(pts) else np.full(3, np.nan)
+    out = {k: v.tolist() for k, v in trajectory(T_world_cam, T_world_obj, centroid).items()}
+    out.update(n_visible_points=len(pts), symmetric=category in SYMMETRIC,
+               symmetry_axis=(T_world_cam[0, :3, :3].T @ T_world_obj[0, :3, 2]).tolist())
+    return out
