@@ -20,7 +20,7 @@ from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
-from egotraj_builders.stages.clouds import off_surface
+from egotraj_builders.stages.clouds import off_surface, surface_centroid
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
@@ -132,17 +132,27 @@ def localize(clip: Clip, cfg: PipelineConfig, res: Extraction | None = None) -> 
     return clip, res
 
 
+def object_pixels(depth0: np.ndarray, mask: np.ndarray, *, flying_rel: float = 0.0,
+                  flying_window: int = 5) -> np.ndarray:
+    """(H, W) bool: the pixels of ``mask`` with depth (metres) that the first frame's object cloud is made of.
+
+    With ``flying_rel > 0`` less the flying pixels (:func:`~egotraj_builders.stages.clouds.off_surface`, see
+    ``PipelineConfig.flying_rel``).
+    """
+    sel = mask & np.isfinite(depth0) & (depth0 > 0)
+    if flying_rel > 0:
+        sel &= ~off_surface(depth0, mask, window=flying_window, rel=flying_rel)
+    return sel
+
+
 def object_cloud(clip: Clip, depth0: np.ndarray, mask: np.ndarray, *, flying_rel: float = 0.0,
                  flying_window: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """(N, 3) first-frame object points (metres, first-frame camera) and their RGB in [0, 1], in pixel order.
 
-    From depth inside the mask; with ``flying_rel > 0`` less the flying pixels
-    (:func:`~egotraj_builders.stages.clouds.off_surface`, see ``PipelineConfig.flying_rel``).
+    The pixels of :func:`object_pixels`.
     """
-    pts, valid = backproject_depth(depth0, clip.K)
-    sel = valid & mask
-    if flying_rel > 0:
-        sel &= ~off_surface(depth0, mask, window=flying_window, rel=flying_rel)
+    pts, _ = backproject_depth(depth0, clip.K)
+    sel = object_pixels(depth0, mask, flying_rel=flying_rel, flying_window=flying_window)
     return pts[sel], clip.rgb[0][sel].astype(np.float64) / 255.0
 
 
@@ -178,15 +188,16 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "calibrate", cfg):
         depth, res.calibration = _backend(cfg, "calibrate").calibrate(clip, depth, cam, dynamic, seg.mask)
     with _stage(res, "motion", cfg):
-        pts0, rgb0 = object_cloud(clip, depth[0], seg.mask, flying_rel=cfg.flying_rel,
-                                  flying_window=cfg.flying_window)
+        sel = object_pixels(depth[0], seg.mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
+        pts0, rgb0 = object_cloud(clip, depth[0], sel)
         res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0)
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
                                                               pts0, rgb0, shape))
         if fit.refuted:  # the motion showed the shape is no surface of revolution after all
             res.symmetry = replace(res.symmetry, quality="ok", axis=np.zeros(3), point=None, tight=None)
         if fit.motions is not None:
-            _fill_trajectory(res, fit.motions, pts0, rgb0, cam.poses, cfg.n_points)
+            c0 = surface_centroid(depth[0], seg.mask, sel, clip.K)  # holes filled: the whole mask's surface
+            _fill_trajectory(res, fit.motions, c0, pts0, rgb0, cam.poses, cfg.n_points)
     if fit.motions is None:
         res.dropped = curate.Drop("track", fit.drop)
         return res
@@ -216,9 +227,11 @@ def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray):
     return mark, mark.tight or mark
 
 
-def _fill_trajectory(res: Extraction, M: np.ndarray, pts0, rgb0, poses, n_points: int) -> None:
-    """Positions ``M(t) c0``, rotations ``R_M(t)``, the box and the cloud, from motions ``M`` (T, 4, 4)."""
-    c0 = pts0.mean(0)
+def _fill_trajectory(res: Extraction, M: np.ndarray, c0: np.ndarray, pts0, rgb0, poses, n_points: int) -> None:
+    """Positions ``M(t) c0``, rotations ``R_M(t)``, the box and the cloud, from motions ``M`` (T, 4, 4).
+
+    ``c0`` (3,): the first-frame object surface's centroid (:func:`~egotraj_builders.stages.clouds.surface_centroid`).
+    """
     res.positions = transform_points(M, c0[None])[:, 0]
     res.rotvecs = matrix_to_rotvec(M[:, :3, :3])
     res.quaternions = matrix_to_quat(M[:, :3, :3])

@@ -65,3 +65,28 @@ def off_surface(depth: np.ndarray, mask: np.ndarray, *, window: int = 5, rel: fl
     with np.errstate(invalid="ignore"):
         out[y1:y2, x1:x2] = m & np.isfinite(d) & ~(np.abs(d - med) <= rel * med)
     return out
+
+
+def surface_centroid(depth: np.ndarray, mask: np.ndarray, measured: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(3,) metres, camera coordinates (OpenCV axes): the centroid of the surface that every pixel of ``mask`` shows.
+
+    ``measured`` (H, W) bool: the pixels whose ``depth`` (metres) is usable (in the mask, with depth, not
+    flying: :func:`off_surface`); each other mask pixel (a hole in the depth, a flying pixel left out) takes the
+    depth of the nearest measured pixel. The centroid of the measured pixels alone moves away from a hole: the
+    trajectory's position would be that of another point of the object, by as much as the hole is large (a
+    blob of missing depth over part of a bottle moved it 2.4 cm sideways: raw tuning take 0, 2 % depth error).
+    NaN where no pixel is measured.
+    """
+    from scipy import ndimage
+
+    from egotraj_data.geometry import backproject_pixels
+
+    measured = measured & mask
+    if not measured.any():
+        return np.full(3, np.nan)
+    ys, xs = np.nonzero(mask)
+    y0, x0 = ys.min(), xs.min()
+    box = (slice(y0, ys.max() + 1), slice(x0, xs.max() + 1))
+    _, (iy, ix) = ndimage.distance_transform_edt(~measured[box], return_indices=True)
+    z = depth[box][iy, ix][ys - y0, xs - x0]  # each mask pixel: its own depth, or its nearest measured one's
+    return backproject_pixels(np.stack([xs, ys], -1).astype(np.float64), z, K).mean(0)

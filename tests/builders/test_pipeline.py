@@ -76,6 +76,30 @@ def test_trajectory_from_given_object_poses_equals_the_truth(clip_dir):
     np.testing.assert_allclose(res.positions, np.asarray(gt["positions"]), atol=2e-4)
 
 
+def test_a_hole_in_the_first_frames_depth_does_not_move_the_trajectorys_point(clip_dir, monkeypatch):
+    """The position is the centroid of the whole mask's surface: pixels without depth take their neighbours'."""
+    gt = json.loads((clip_dir / "ground_truth.json").read_text())
+    clip = replace(read_clip(clip_dir), T_world_camera=np.asarray(gt["T_world_camera"]),
+                   T_world_object=np.asarray(gt["T_world_object"]))
+    mask = cv2.imread(str(clip_dir / "mask.png"), cv2.IMREAD_GRAYSCALE) > 0
+    ys, xs = np.nonzero(mask)
+    hole = mask & (np.arange(mask.shape[1])[None] < np.median(xs))  # the object's left half: no depth
+    exact = OracleDepth.estimate
+
+    def holed(self, c):
+        d = exact(self, c)
+        d[0][hole] = np.nan
+        return d
+
+    monkeypatch.setattr(OracleDepth, "estimate", holed)
+    cfg = load_config("egotraj", {"track": "none", "camera": "given", "calibrate": "none", "motion": "given"})
+    res = extract(clip, cfg)
+    c_true = np.asarray(gt["positions"][0])
+    seen, _ = object_cloud(clip, holed(OracleDepth(), clip)[0], mask)  # the pixels with depth: the right half
+    assert np.linalg.norm(seen.mean(0) - c_true) > 0.01
+    assert np.linalg.norm(res.positions[0] - c_true) < 0.002
+
+
 def test_localisation_cuts_the_clip_and_rebases_the_poses(clip_dir):
     gt = json.loads((clip_dir / "ground_truth.json").read_text())
     inst = np.stack([cv2.imread(str(p), cv2.IMREAD_UNCHANGED)

@@ -1,9 +1,11 @@
-"""Point-cloud helpers: flying pixels at silhouettes."""
+"""Point-cloud helpers: flying pixels at silhouettes, the centroid of a surface with holes in its depth."""
 
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.stages.clouds import off_surface
+from egotraj_builders.stages.clouds import off_surface, surface_centroid
+
+from egotraj_data.geometry import backproject_depth
 
 
 def cylinder_depth(size: int = 120, radius_px: float = 30.0, z: float = 0.5, r: float = 0.04, back: float = 1.5):
@@ -40,3 +42,21 @@ def test_a_thin_part_keeps_its_pixels():
     mask[:, 20] = True  # a one-pixel handle, sloping away
     depth[:, 20] = np.linspace(0.4, 0.5, 40)
     assert not off_surface(depth, mask).any()
+
+
+def test_the_centroid_of_a_surface_does_not_move_away_from_a_hole_in_its_depth():
+    depth, mask = cylinder_depth()
+    mask[:20] = mask[-20:] = False  # a band of the cylinder, the wall around it
+    K = np.array([[100.0, 0, 60], [0, 100.0, 60], [0, 0, 1]])
+    pts, valid = backproject_depth(depth, K)
+    whole = pts[mask].mean(0)
+    assert np.allclose(surface_centroid(depth, mask, mask & valid, K), whole)  # nothing missing: the plain mean
+    holed = depth.copy()
+    holed[20:60, 30:60] = np.nan  # depth missing over a quarter of the band, on one side
+    measured = mask & np.isfinite(holed)
+    pts_h, _ = backproject_depth(holed, K)
+    seen = pts_h[measured].mean(0)  # the measured pixels alone: 2 cm off, towards the side with depth
+    filled = surface_centroid(holed, mask, measured, K)
+    assert np.linalg.norm(seen - whole) > 0.01
+    assert np.linalg.norm(filled - whole) < 0.1 * np.linalg.norm(seen - whole)
+    assert np.isnan(surface_centroid(holed, mask, np.zeros_like(mask), K)).all()
