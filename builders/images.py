@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from egotraj_data.conventions import DEPTH_SCALE_MM
+from egotraj_data.geometry import has_depth
 
 
 def jpeg_bytes(rgb: np.ndarray, quality: int = 90) -> bytes:
@@ -33,5 +34,5 @@ def depth_png_bytes(depth_m: np.ndarray) -> bytes:
     Values are rounded to the millimetre; beyond 65.535 m they saturate.
     """
     d = np.asarray(depth_m, dtype=np.float64)
-    mm = np.where(np.isfinite(d) & (d > 0), np.round(d * DEPTH_SCALE_MM), 0)
+    mm = np.where(has_depth(d), np.round(d * DEPTH_SCALE_MM), 0)
     return png_bytes(np.clip(mm, 0, 65535).astype(np.uint16))

@@ -27,7 +27,7 @@ from egotraj_builders.stages.support_plane import plane_roughness
 from egotraj_builders.stages.symmetry import rotational_symmetry
 
 from egotraj_data.errors import EgoTrajError
-from egotraj_data.geometry import backproject_depth, matrix_to_quat, matrix_to_rotvec, transform_points
+from egotraj_data.geometry import backproject_depth, has_depth, matrix_to_quat, matrix_to_rotvec, transform_points
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 
@@ -139,7 +139,7 @@ def object_pixels(depth0: np.ndarray, mask: np.ndarray, *, flying_rel: float = 0
     With ``flying_rel > 0`` less the flying pixels (:func:`~egotraj_builders.stages.clouds.off_surface`, see
     ``PipelineConfig.flying_rel``).
     """
-    sel = mask & np.isfinite(depth0) & (depth0 > 0)
+    sel = mask & has_depth(depth0)
     if flying_rel > 0:
         sel &= ~off_surface(depth0, mask, window=flying_window, rel=flying_rel)
     return sel

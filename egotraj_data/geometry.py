@@ -277,6 +277,12 @@ def backproject_pixels(uv: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.n
     return np.stack([x * d, y * d, d], axis=-1)
 
 
+def has_depth(depth: np.ndarray) -> np.ndarray:
+    """(...) bool: where a depth map (metres) holds a measurement: finite and above 0 (0 or NaN = none)."""
+    depth = np.asarray(depth)
+    return np.isfinite(depth) & (depth > 0)
+
+
 def backproject_depth(depth: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Back-project a whole (H, W) depth map (metres; 0 or non-finite = no measurement).
 
@@ -288,7 +294,7 @@ def backproject_depth(depth: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.
         raise ConventionError(f"depth must have shape (H, W), got {depth.shape}")
     h, w = depth.shape
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    valid = np.isfinite(depth) & (depth > 0)
+    valid = has_depth(depth)
     pts = backproject_pixels(np.stack([u, v], -1), np.where(valid, depth, np.nan), K)
     return pts, valid
 

@@ -4,9 +4,9 @@
 carried into first-frame coordinates by the camera poses, a trimmed Kabsch fit per step (optionally PnP or
 a joint 2D + weak-depth fit), each refined against the first frame's object cloud by colored ICP with a
 Tukey kernel. ``given`` (:mod:`~egotraj_builders.stages.given_poses`) takes the motion from ground-truth
-object poses (HOT3D). Both return
-:class:`MotionFit`; the pipeline turns ``M(t)`` into positions ``M(t) c0`` (``c0`` the centroid of the
-surface the first frame's mask shows, :func:`~egotraj_builders.stages.clouds.surface_centroid`) and rotations ``R_M(t)``, all in first-frame camera coordinates (OpenCV axes, metres).
+object poses (HOT3D). Both return :class:`MotionFit`; the pipeline turns ``M(t)`` into positions ``M(t) c0``
+(``c0``: :func:`~egotraj_builders.stages.clouds.surface_centroid`, the centroid of the surface the first
+frame's mask shows) and rotations ``R_M(t)``, all in first-frame camera coordinates (OpenCV axes, metres).
 """
 
 from __future__ import annotations

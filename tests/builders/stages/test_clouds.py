@@ -55,7 +55,7 @@ def test_the_centroid_of_a_surface_does_not_move_away_from_a_hole_in_its_depth()
     holed[20:60, 30:60] = np.nan  # depth missing over a quarter of the band, on one side
     measured = mask & np.isfinite(holed)
     pts_h, _ = backproject_depth(holed, K)
-    seen = pts_h[measured].mean(0)  # the measured pixels alone: 2 cm off, towards the side with depth
+    seen = pts_h[measured].mean(0)  # the measured pixels alone: 3.9 cm off, towards the side with depth
     filled = surface_centroid(holed, mask, measured, K)
     assert np.linalg.norm(seen - whole) > 0.01
     assert np.linalg.norm(filled - whole) < 0.1 * np.linalg.norm(seen - whole)
