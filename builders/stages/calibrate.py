@@ -22,7 +22,11 @@ class SupportPlaneCalibration:
     fractions). ``lead_in_scale``: measure the object's own depth scale in the lead-in
     (:func:`~egotraj_builders.stages.object_scale.object_scale`, with the keyword arguments ``object_scale``),
     where the poses are metric and the clip has a lead-in with camera poses; every frame's depth is then
-    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field` (``object_scale_spread``).
+    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field`. ``object_scale_spread``: how far
+    the factor reaches from the object, in object radii (σ of its fall-off; None: everywhere). 3 (1 until stop
+    32): a lifted or pushed object keeps the scale it was measured with over the few radii it moves, so the
+    rigid fit does not compare a frame-0 shape with a rescaled one (tuning sets, GD obs at 2 % / exact: clip
+    list 1.57 / 0.92° -> 1.53 / 0.83°, raw takes 3.71 / 2.70° -> 3.49 / 2.62°; ADE within 0.02 cm).
     """
 
     NESTED_PARAMS: ClassVar[dict] = {"photometric": "egotraj_builders.stages.photometric_plane:photometric_plane",
@@ -31,7 +35,7 @@ class SupportPlaneCalibration:
     def __init__(self, *, scale: Literal["auto", "first", "plane", "photometric"] = "auto", ring_px: int = 20,
                  gap_px: int = 4, band: float = 0.05, min_pixels: int = 300, min_support: float = 0.5,
                  max_correction: float = 0.1, plane_ring_px: int = 40, photometric: dict | None = None,
-                 lead_in_scale: bool = True, object_scale: dict | None = None, object_scale_spread: float | None = 1.0):
+                 lead_in_scale: bool = True, object_scale: dict | None = None, object_scale_spread: float | None = 3.0):
         """Keep the parameters for :func:`calibrate_to_plane` and :func:`object_scale`."""
         self.kwargs = dict(scale=scale, ring_px=ring_px, gap_px=gap_px, band=band, min_pixels=min_pixels,
                            min_support=min_support, max_correction=max_correction, plane_ring_px=plane_ring_px,

@@ -213,6 +213,16 @@ def test_the_objects_scale_is_applied_on_it_and_fades_with_the_distance():
     np.testing.assert_allclose(correction_field(mask, 0.98, spread=None), 0.98)
 
 
+def test_by_default_the_objects_scale_reaches_as_far_as_a_push_or_a_lift_takes_it():
+    from egotraj_builders.stages.calibrate import SupportPlaneCalibration
+    from egotraj_builders.stages.object_scale import correction_field
+
+    mask = object_mask(80, 80, 10)
+    f = correction_field(mask, 0.98, SupportPlaneCalibration().object_scale_spread)
+    assert 1 - f[80, 110] > 0.75 * 0.02  # 20 px (two radii) outside it: most of the factor is still there
+    assert 1 - f[80, 159] < 0.1 * 0.02  # far away it has faded (the estimator's error there is unknown)
+
+
 def test_plane_roughness_measures_how_far_the_depth_bends_the_table():
     from egotraj_builders.stages.support_plane import plane_roughness, support_plane
 
