@@ -42,7 +42,12 @@ class CurationConfig:
     Attributes:
         min_seg_score: segmentation confidence below which the mask is not trusted.
         min_track_fraction: a step needs this fraction of the first frame's tracked points, or
-        min_refine_fitness: a refinement against the first frame's object cloud accepted with this fitness.
+        min_refine_fitness: a refinement against the first frame's object cloud accepted with this fitness,
+        max_plane_share: unless this share of the object's points or more lie within ``plane_contact_m``
+            (metres; the refinement's correspondence distance) of the support plane there: the table's own
+            points then fit the object's surface in many poses (a spoon lying flat, pushed about). Tuning and
+            diagnosis clips at 2 % depth error: objects not lying on the table have at most 12 % of their
+            points there in the first frame, spoons lying flat 36-59 %. None: no test.
         min_points: tracked (or object) points with depth in the first frame.
         min_reg_fitness: camera registration fitness at every step.
         drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
@@ -52,6 +57,8 @@ class CurationConfig:
     min_seg_score: float = 0.3
     min_track_fraction: float = 0.2
     min_refine_fitness: float = 0.5
+    max_plane_share: float | None = 0.5
+    plane_contact_m: float = 0.01
     min_points: int = 12
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True

@@ -204,9 +204,13 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     res.quality = {"reg_fitness": cam.fitness, "reg_rmse": cam.rmse, "camera_source": cam.source,
                    "track_kept": fit.track_kept, **fit.quality}
     _calibration_quality(res)
+    plane = getattr(res.calibration, "plane", None)
+    if plane is not None:  # where the object lies on the table, the table's points fit it in many poses
+        res.quality["plane_share"] = curate.plane_share(pts0, fit.motions, plane, cfg.curate.plane_contact_m)
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask,
                                track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,
-                               cfg=cfg.curate, refine_fitness=fit.support)
+                               cfg=cfg.curate, refine_fitness=fit.support,
+                               plane_share=res.quality.get("plane_share"))
     return res
 
 

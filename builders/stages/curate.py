@@ -1,7 +1,8 @@
 """Stage 5, curation (paper appendix): decide whether a clip's trajectory is kept, and say why not.
 
 Drops non-rigid objects, low segmentation confidence, objects out of frame in the observation, too
-few tracked points, and failed registration. Each drop names its stage and reason.
+few tracked points (steps that neither the tracks nor the refinement pin), and failed registration. Each
+drop names its stage and reason.
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from egotraj_data.geometry import transform_points
 
 
 @dataclass(frozen=True)
@@ -25,8 +28,42 @@ def out_of_frame(mask: np.ndarray, margin: int = 1) -> bool:
     return bool(m[:margin].any() or m[-margin:].any() or m[:, :margin].any() or m[:, -margin:].any())
 
 
+def plane_share(points: np.ndarray, motions: np.ndarray, plane: tuple[np.ndarray, float], tol: float) -> np.ndarray:
+    """(T,) share of the object's points within ``tol`` metres of the support plane, at every step.
+
+    ``points`` (N, 3): the first frame's object points; ``motions`` (T, 4, 4): ``p(t) = M(t) p(0)``;
+    ``plane``: ``(n, d)`` with ``n·X = d``. All in first-frame camera coordinates (metres); the plane does not
+    move in them (the camera poses carry the table).
+    """
+    n, d = np.asarray(plane[0], float), float(plane[1])
+    P = np.asarray(points, float)
+    if not len(P):
+        return np.zeros(len(motions))
+    height = transform_points(np.asarray(motions, float), P) @ n - d  # (T, N) metres
+    return (np.abs(height) <= tol).mean(1)
+
+
+def _pinned(refine_fitness, share, cfg) -> np.ndarray:
+    """Steps whose refinement against the first frame pins the pose (see :func:`check`)."""
+    pinned = np.asarray(refine_fitness, float) >= cfg.min_refine_fitness
+    if share is not None and cfg.max_plane_share is not None:
+        pinned &= ~(np.asarray(share, float) >= cfg.max_plane_share)
+    return pinned
+
+
+def _why_not_pinned(t: int, refine_fitness, share, cfg) -> str:
+    if refine_fitness is None:
+        return ""
+    if float(refine_fitness[t]) < cfg.min_refine_fitness:
+        return (f", and the refinement against the first frame is not tight there (fitness "
+                f"{float(refine_fitness[t]):.2f} < {cfg.min_refine_fitness})")
+    return (f", and the object lies on its support plane there ({100 * float(share[t]):.0f}% of its points within "
+            f"{100 * cfg.plane_contact_m:.0f} cm of it), where the refinement cannot tell it from the table")
+
+
 def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_kept: np.ndarray,
-          n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None) -> Drop | None:
+          n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None,
+          plane_share: np.ndarray | None = None) -> Drop | None:
     """The first failed check as a :class:`Drop`, or None if the clip is kept.
 
     ``cfg`` is a :class:`~egotraj_builders.config.CurationConfig`.
@@ -35,7 +72,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     points survive there, or when the colored-ICP refinement against the first frame's object cloud was
     accepted there with fitness ``refine_fitness[t] >= cfg.min_refine_fitness`` (0 where it was not):
     then the object's surface itself pins the pose, as when a lid is opened or a bottle shaken faster
-    than the 2D tracks can follow.
+    than the 2D tracks can follow. Not where ``plane_share[t] >= cfg.max_plane_share`` (:func:`plane_share`):
+    an object lying flat on the table (a spoon) has a surface that the table's points fit in many poses.
     """
     if is_rigid is False:
         return Drop("rigidity", "the manipulated object is not rigid")
@@ -48,14 +86,11 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     kept = np.asarray(track_kept, float)
     lost = kept < cfg.min_track_fraction
     if refine_fitness is not None:
-        lost &= ~(np.asarray(refine_fitness, float) >= cfg.min_refine_fitness)
+        lost &= ~_pinned(refine_fitness, plane_share, cfg)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
-        why = "" if refine_fitness is None else (f", and the refinement against the first frame is not tight "
-                                                  f"there (fitness {float(refine_fitness[t]):.2f} < "
-                                                  f"{cfg.min_refine_fitness})")
         return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
-                             f"(< {100 * cfg.min_track_fraction:.0f}%){why}")
+                             f"(< {100 * cfg.min_track_fraction:.0f}%){_why_not_pinned(t, refine_fitness, plane_share, cfg)}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "

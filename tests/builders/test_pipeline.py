@@ -56,6 +56,8 @@ def test_extract_given_cameras_and_end_to_end_within_targets(clip_dir):
     np.testing.assert_allclose(res.rotvecs[0], 0, atol=1e-9)
     assert np.all(res.quality["track_kept"] <= 1) and res.quality["track_kept"][0] == 1
     assert res.calibration.plane is not None and res.quality["depth_calibrated"].shape == (len(res.positions),)
+    assert res.quality["plane_share"].shape == (len(res.positions),)  # curation's test of an object lying flat
+    assert res.quality["plane_share"].max() < 0.5  # seed 2's object stands on the table: its refinement pins it
     assert res.quality["depth_scale"] == "photometric"  # given poses are metric: the plane's distance is measured
     assert abs(res.calibration.photometric["change"]) < 0.003  # exact depth: the measured plane agrees with it
     assert set(res.timings) == {"describe", "rigidity", "localize", "segment", "depth", "track", "camera",

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 from egotraj_builders.config import CurationConfig
-from egotraj_builders.stages.curate import check, out_of_frame
+from egotraj_builders.stages.curate import check, out_of_frame, plane_share
+
+from egotraj_data.geometry import rotvec_to_matrix, se3
 
 CFG = CurationConfig()
 MASK = np.pad(np.ones((4, 4), bool), 4)
@@ -41,3 +43,35 @@ def test_a_step_with_lost_tracks_is_kept_only_where_the_refinement_pins_it():
     assert check(**common(track_kept=kept, refine_fitness=np.array([1.0, 0.9, 0.8, 0.7]))) is None
     drop = check(**common(track_kept=kept, refine_fitness=np.array([1.0, 0.9, 0.8, 0.2])))
     assert drop.stage == "track" and "step 3" in drop.reason and "fitness 0.20" in drop.reason
+
+
+def _on_table(z_top: float, n: int = 400, seed: int = 0) -> np.ndarray:
+    """Points of a 16 x 3 cm slab on the table z = 0 (z up), from 0 to ``z_top`` metres high."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform([-0.08, -0.015, 0.0], [0.08, 0.015, z_top], (n, 3))
+
+
+def test_the_share_of_the_object_on_its_support_plane_follows_the_motion():
+    plane = (np.array([0.0, 0.0, 1.0]), 0.0)
+    flat, tall = _on_table(0.012), _on_table(0.10)  # a spoon lying on the table; a box standing on it
+    still = np.tile(np.eye(4), (3, 1, 1))
+    assert plane_share(flat, still, plane, 0.01)[0] > 0.8 and plane_share(tall, still, plane, 0.01)[0] < 0.15
+    lifted = still.copy()
+    lifted[1, 2, 3] = 0.05  # the spoon lifted 5 cm at step 1
+    lifted[2] = se3(rotvec_to_matrix(np.array([0.0, np.pi / 2, 0.0])), np.zeros(3))  # stood on end at step 2
+    share = plane_share(flat, lifted, plane, 0.01)
+    assert share[1] == 0 and share[2] < 0.2, share
+    assert np.array_equal(plane_share(flat, still, (-plane[0], 0.0), 0.01), plane_share(flat, still, plane, 0.01))
+
+
+def test_a_refinement_does_not_pin_a_step_where_the_object_lies_on_the_table():
+    """A spoon pushed about flat on the table: the table's points fit its surface in many poses (seed 1094)."""
+    kept = np.array([1.0, 0.8, 0.1, 0.05])
+    tight = np.array([1.0, 0.99, 1.0, 0.98])
+    share = np.array([0.4, 0.45, 0.66, 0.9])
+    drop = check(**common(track_kept=kept, refine_fitness=tight, plane_share=share))
+    assert drop.stage == "track" and "step 2" in drop.reason and "66% of its points within 1 cm" in drop.reason
+    assert check(**common(track_kept=kept, refine_fitness=tight, plane_share=np.full(4, 0.1))) is None  # standing
+    assert check(**common(track_kept=np.ones(4), refine_fitness=tight, plane_share=share)) is None  # tracked
+    assert check(**common(track_kept=kept, refine_fitness=tight, plane_share=share,
+                          cfg=CurationConfig(max_plane_share=None))) is None
