@@ -47,7 +47,7 @@ class SupportPlaneCalibration:
         from egotraj_builders.stages.support_plane import calibrate_to_plane
 
         depth, cal = calibrate_to_plane(depth, clip.K, camera.poses, dynamic, images=clip.rgb,
-                                        metric_poses=camera.metric, **self.kwargs)
+                                        metric_poses=camera.metric, object0=mask, **self.kwargs)
         lead = clip.lead_in
         if (not self.lead_in_scale or mask is None or not camera.metric or lead is None
                 or lead.T_world_camera is None or clip.T_world_camera is None):

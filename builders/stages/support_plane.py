@@ -124,15 +124,20 @@ def _plane_lsq(points: np.ndarray) -> tuple[np.ndarray, float]:
     return n, float(n @ c)
 
 
-def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, ring_px: int = 60,
-                  inlier_m: float = 0.01, refine_m: float = 0.02, min_inliers: int = 500,
-                  min_fraction: float = 0.1, seed: int = 0):
+def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, object0: np.ndarray | None = None,
+                  ring_px: int = 60, inlier_m: float = 0.01, refine_m: float = 0.02, min_inliers: int = 500,
+                  min_fraction: float = 0.1, max_gap: float = 0.25, tries: int = 3, seed: int = 0):
     """Find the support plane under the object.
 
     The plane under the object in the first frame: RANSAC on the ring around it, then least squares
     over every static point of the frame within ``refine_m`` of it (twice). None when not found, or when
     the plane holds less than ``min_fraction`` of the frame's static points (a pot's rim under a lid is
-    no support plane to calibrate against).
+    no support plane to calibrate against). The plane must be one the object can rest on: the object
+    (the points of the mask ``object0``, two pixels in from its edge; ``moving0``'s where it is None) not
+    behind it, and its nearest points within ``max_gap`` metres of it. Else the
+    ring's next largest plane is tried, up to ``tries`` planes: behind an object on a riser the ring also
+    holds the room's wall, and that can outnumber the table (3 of 40 diagnosis clips; the wall was 1.9-2.9 m
+    from the object).
     """
     import open3d as o3d
 
@@ -141,19 +146,42 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, rin
     ring = _ring(moving0, ring_px, 2) & static
     if ring.sum() < min_inliers:
         return None
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts[ring]))
+    candidates, obj = pts[ring], pts[valid & (moving0 if object0 is None else _eroded(object0, 2))]
     o3d.utility.random.seed(seed)
-    model, inl = pc.segment_plane(inlier_m, 3, 500)
-    if len(inl) < min_inliers:
-        return None
-    n, d = np.asarray(model[:3], float), -float(model[3])
-    allp = pts[static]
-    for _ in range(2):
-        near = np.abs(allp @ n - d) < refine_m
-        if near.sum() < max(min_inliers, min_fraction * len(allp)):
+    for _ in range(tries):
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(candidates))
+        model, inl = pc.segment_plane(inlier_m, 3, 500)
+        if len(inl) < min_inliers:
             return None
-        n, d = _plane_lsq(allp[near])
-    return n, d
+        n, d = np.asarray(model[:3], float), -float(model[3])
+        allp = pts[static]
+        for _ in range(2):
+            near = np.abs(allp @ n - d) < refine_m
+            if near.sum() < max(min_inliers, min_fraction * len(allp)):
+                return None
+            n, d = _plane_lsq(allp[near])
+        if _can_hold(obj, n, d, max_gap, refine_m):
+            return n, d
+        candidates = np.delete(candidates, inl, axis=0)
+    return None
+
+
+def _eroded(mask: np.ndarray, px: int) -> np.ndarray:
+    import cv2
+
+    return cv2.erode(mask.astype(np.uint8), np.ones((2 * px + 1,) * 2, np.uint8)).astype(bool)
+
+
+def _can_hold(obj: np.ndarray, n: np.ndarray, d: float, max_gap: float, tol: float) -> bool:
+    """Whether the object's points ``obj`` (N, 3) can rest on the plane ``n·X = d`` (metres).
+
+    They must not lie behind it as the camera (the origin) sees it, beyond ``tol``, and their nearest
+    (5th percentile) must lie within ``max_gap`` of it.
+    """
+    if not len(obj):
+        return True
+    h = (obj @ n - d) * (1.0 if d < 0 else -1.0)  # > 0 on the camera's side
+    return bool(np.median(h) >= -tol and np.percentile(np.abs(h), 5) <= max_gap)
 
 
 def _frame_field(depth_t, pose_t, plane, moving_t, grid, ring_px: int, gap_px: int, band: float,
@@ -183,7 +211,8 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
                        images: np.ndarray | None = None, metric_poses: bool = False, scale: str = "auto",
                        ring_px: int = 20, gap_px: int = 4, band: float = 0.05, min_pixels: int = 300,
                        min_support: float = 0.5, max_correction: float = 0.1, plane_ring_px: int = 40,
-                       photometric: dict | None = None) -> tuple[np.ndarray, PlaneCalibration]:
+                       photometric: dict | None = None,
+                       object0: np.ndarray | None = None) -> tuple[np.ndarray, PlaneCalibration]:
     """Depth maps with each frame's local scale field near the object fitted to the support plane.
 
     ``scale`` says which scale the result has:
@@ -202,8 +231,9 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     ``min_support`` of the ring's pixels, lie on the plane around the object (a lid on a pot, an object
     held in front of a wall), or when the field departs from 1 by more than ``max_correction`` there.
     The plane itself is fitted on a wider ring, ``plane_ring_px`` around the first frame's object
-    (:func:`support_plane`), the fields on ``ring_px`` around each frame's. ``photometric``: keyword
-    arguments of ``photometric_plane.photometric_plane``.
+    (:func:`support_plane`, which checks that the object, the mask ``object0`` where given, can rest on it),
+    the fields on ``ring_px`` around each frame's. ``photometric``: keyword arguments of
+    ``photometric_plane.photometric_plane``.
     """
     if scale not in ("auto", "first", "plane", "photometric"):
         raise ValueError(f"scale must be 'auto', 'first', 'plane' or 'photometric', got {scale!r}")
@@ -214,7 +244,7 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     T, H, W = depth.shape
     coeffs = np.tile(np.array([1.0, 0.0, 0.0]), (T, 1))
     n_px, applied = np.zeros(T, int), np.zeros(T, bool)
-    plane = support_plane(depth[0], K, moving[0], ring_px=plane_ring_px)
+    plane = support_plane(depth[0], K, moving[0], object0=object0, ring_px=plane_ring_px)
     out = depth.astype(np.float32).copy()
     if plane is None:
         return out, PlaneCalibration(None, coeffs, n_px, applied, "none")

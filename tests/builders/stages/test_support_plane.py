@@ -286,3 +286,21 @@ def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
     s, report = object_scale(images, K, poses, depth0, mask)
     assert s is None and "frame 0 may shift" in report["reason"], report
     assert abs(report["offset_scale"] - 1) < 0.005, report  # the shift, fitted, leaves the true scale
+
+
+def test_the_support_plane_is_one_the_object_can_rest_on_not_the_wall_behind_it():
+    """A tall object on a table seen against a wall 2.5 m away: the ring around it holds more wall than table."""
+    from egotraj_builders.stages.support_plane import support_plane
+
+    normal, d = (0.0, -0.97, -0.24), -0.45  # a camera looking nearly level
+    table = table_depth(se3(np.eye(3), np.zeros(3)), normal=normal, d=d)
+    depth = np.where((table > 0) & (table < 2.5), table, 2.5).astype(np.float32)
+    col = np.where(depth[:, 80] < 2.5, depth[:, 80], np.inf)
+    contact, wall_ends = int(np.argmin(np.abs(col - 1.2))), int(np.argmax(np.isfinite(col)))
+    mask = np.zeros((H, W), bool)
+    mask[wall_ends - 45:contact + 1, 70:91] = True  # its front face, 1.2 m away, from the table up into the wall
+    depth[mask] = depth[contact, 80]
+    n, dist = support_plane(depth, K, mask, object0=mask, ring_px=40)
+    unit = np.asarray(normal) / np.linalg.norm(normal)
+    assert abs(abs(n @ unit) - 1) < 1e-3 and abs(abs(dist) - abs(d)) < 2e-3, (n, dist)
+    assert support_plane(depth, K, mask, ring_px=40, tries=1) is None  # the ring's largest plane is the wall
