@@ -134,10 +134,9 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, obj
     the plane holds less than ``min_fraction`` of the frame's static points (a pot's rim under a lid is
     no support plane to calibrate against). The plane must be one the object can rest on: the object
     (the points of the mask ``object0``, two pixels in from its edge; ``moving0``'s where it is None) not
-    behind it, and its nearest points within ``max_gap`` metres of it. Else the
-    ring's next largest plane is tried, up to ``tries`` planes: behind an object on a riser the ring also
-    holds the room's wall, and that can outnumber the table (3 of 40 diagnosis clips; the wall was 1.9-2.9 m
-    from the object).
+    behind it, and its nearest points within ``max_gap`` metres of it. Else the ring's next largest plane
+    is tried, up to ``tries`` planes: behind an object on a riser the ring also holds the room's wall, and
+    that can outnumber the table (3 of 40 diagnosis clips; the wall was 1.9-2.9 m from the object).
     """
     import open3d as o3d
 
@@ -147,6 +146,7 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, obj
     if ring.sum() < min_inliers:
         return None
     candidates, obj = pts[ring], pts[valid & (moving0 if object0 is None else _eroded(object0, 2))]
+    allp = pts[static]
     o3d.utility.random.seed(seed)
     for _ in range(tries):
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(candidates))
@@ -154,7 +154,6 @@ def support_plane(depth0: np.ndarray, K: np.ndarray, moving0: np.ndarray, *, obj
         if len(inl) < min_inliers:
             return None
         n, d = np.asarray(model[:3], float), -float(model[3])
-        allp = pts[static]
         for _ in range(2):
             near = np.abs(allp @ n - d) < refine_m
             if near.sum() < max(min_inliers, min_fraction * len(allp)):
