@@ -24,7 +24,7 @@ from egotraj_builders.stages.clouds import off_surface, surface_centroid
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
-from egotraj_builders.stages.symmetry import rotational_symmetry
+from egotraj_builders.stages.symmetry import lying_flat, rotational_symmetry
 
 from egotraj_data.errors import EgoTrajError
 from egotraj_data.geometry import backproject_depth, has_depth, matrix_to_quat, matrix_to_rotvec, transform_points
@@ -190,7 +190,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "motion", cfg):
         sel = object_pixels(depth[0], seg.mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
         pts0, rgb0 = object_cloud(clip, depth[0], sel)
-        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0)
+        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m)
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
                                                               pts0, rgb0, shape))
         if fit.refuted:  # the motion showed the shape is no surface of revolution after all
@@ -214,8 +214,10 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     return res
 
 
-def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray):
+def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float = 0.01):
     """The symmetry the sample is marked with, and the one the motion stage fits a turn about.
+
+    ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).
 
     The mark allows for how far the depth bends the table beside the object (``roughness``): a bent can is
     still a can, and its turn about the axis is no more observable from its shape. The motion's special
@@ -228,6 +230,8 @@ def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray):
     normal = None if plane is None else plane[0]
     rough = None if plane is None else plane_roughness(res.depth0, clip.K, plane, mask)
     mark = rotational_symmetry(pts0, normal, roughness=rough)
+    if plane is not None:  # an object lying flat on the table is symmetric, if at all, about the table's normal
+        mark = lying_flat(mark, float(curate.plane_share(pts0, np.eye(4)[None], plane, contact_m)[0]), normal)
     return mark, mark.tight or mark
 
 

@@ -156,6 +156,26 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     return replace(verdict(max_residual + roughness_gain * (roughness - roughness_ref)), tight=tight)
 
 
+def lying_flat(mark: Symmetry, share: float, normal: np.ndarray, *, min_share: float = 0.25,
+               max_off_deg: float = 1.0) -> Symmetry:
+    """``mark``, or ``ok`` where an object lying flat on its support plane was marked about another axis.
+
+    ``share``: the share of the object's first-frame points within 1 cm of the plane
+    (:func:`~egotraj_builders.stages.curate.plane_share`); ``normal``: the plane's unit normal. An object
+    lying flat on the table can be a surface of revolution only about the table's normal (a plate); under
+    noisy depth the thin cloud of a spoon can pass the test about a candidate tilted from it. Diagnosis clip
+    1125 at 2 %: a spoon with 48 % of its points on the table, marked about an axis 20° off the normal and
+    turned 127° on the table, came out 26.8° off, and 4.2° taken as not symmetric. In the first frames at 2 %
+    (tuning and diagnosis clips), objects not lying on the table have 0-12 % of their points there, spoons
+    lying on it 36-59 %: ``min_share`` lies in the gap. ``max_off_deg``: how far from the normal the axis may be.
+    """
+    if mark.quality != "axis_symmetric" or share < min_share:
+        return mark
+    if abs(float(np.asarray(mark.axis) @ np.asarray(normal, float))) >= np.cos(np.radians(max_off_deg)):
+        return mark
+    return Symmetry("ok", np.zeros(3), mark.residual)
+
+
 def _verdict(scores: list, cands: list, limit: float, *, tight: float, min_arc_deg: float, normal_at: int | None,
              prefer_normal: float) -> Symmetry:
     """:func:`rotational_symmetry`'s verdict from the candidates' ``scores`` under the residual ``limit``.

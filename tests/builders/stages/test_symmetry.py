@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("open3d")
 
-from egotraj_builders.stages.symmetry import Symmetry, normal_lines, rotational_symmetry
+from egotraj_builders.stages.symmetry import Symmetry, lying_flat, normal_lines, rotational_symmetry
 from scipy.spatial.transform import Rotation
 
 
@@ -155,3 +155,15 @@ def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(m
     res.calibration.plane = None  # no table: no roughness, one test
     mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can)
     assert mark is shape and mark.quality == "axis_symmetric"
+
+
+def test_an_object_lying_flat_is_symmetric_only_about_the_tables_normal():
+    """A spoon lying on the table marked about an axis 20° off the normal is taken as not symmetric (diagnosis 1125)."""
+    up = np.array([0.0, -0.8, -0.6])
+    tilted = Symmetry("axis_symmetric", np.array([0.0, -0.6, -0.8]), 0.05)  # 16° off the normal
+    upright = Symmetry("axis_symmetric", -up, 0.05)  # a plate lying flat: the axis is the normal (either sign)
+    assert lying_flat(tilted, 0.48, up).quality == "ok"
+    assert lying_flat(tilted, 0.10, up) is tilted  # standing on the table: the test's own verdict holds
+    assert lying_flat(upright, 0.9, up) is upright
+    sphere = Symmetry("spherical", np.zeros(3), 0.01, np.zeros(3))
+    assert lying_flat(sphere, 0.9, up) is sphere
