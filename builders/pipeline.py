@@ -214,7 +214,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     return res
 
 
-def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float = 0.01):
+def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float):
     """The symmetry the sample is marked with, and the one the motion stage fits a turn about.
 
     ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).

@@ -5,8 +5,11 @@ import pytest
 
 pytest.importorskip("open3d")
 
+from egotraj_builders.config import CurationConfig
 from egotraj_builders.stages.symmetry import Symmetry, lying_flat, normal_lines, rotational_symmetry
 from scipy.spatial.transform import Rotation
+
+CONTACT_M = CurationConfig().plane_contact_m  # what the pipeline passes
 
 
 def _visible(points: np.ndarray, normals: np.ndarray, eye: np.ndarray) -> np.ndarray:
@@ -150,10 +153,10 @@ def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(m
     can, _ = _view(*[a[np.einsum("ij,ij->i", n, -R.T @ t - p) > 0] for a in (p, n)], R, t)
     monkeypatch.setattr(pipeline, "plane_roughness", lambda *a, **k: rough)
     res = SimpleNamespace(calibration=SimpleNamespace(plane=(R @ [0, 0, 1.0], 0.4)), depth0=None)
-    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02))
+    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02), CONTACT_M)
     assert mark.quality == ("axis_symmetric" if rough == rough else "ok") and shape.quality == "ok"
     res.calibration.plane = None  # no table: no roughness, one test
-    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can)
+    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can, CONTACT_M)
     assert mark is shape and mark.quality == "axis_symmetric"
 
 
