@@ -1,6 +1,6 @@
-"""Point-cloud helpers with deterministic output order.
+"""Point-cloud helpers (voxels, normals, nearness, surface centroid), in metres in any one frame.
 
-Point-cloud helpers with deterministic output order (Open3D's voxel_down_sample is not:
+Their output order is deterministic (Open3D's voxel_down_sample is not:
 its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
 breaks byte-identical rebuilds).
 """
@@ -90,3 +90,24 @@ def surface_centroid(depth: np.ndarray, mask: np.ndarray, measured: np.ndarray, 
     _, (iy, ix) = ndimage.distance_transform_edt(~measured[box], return_indices=True)
     z = depth[box][iy, ix][ys - y0, xs - x0]  # each mask pixel: its own depth, or its nearest measured one's
     return backproject_pixels(np.stack([xs, ys], -1).astype(np.float64), z, K).mean(0)
+
+
+def facing_normals(cloud, eye: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points (N, 3) and unit normals of an Open3D ``cloud``, each normal turned to face the point ``eye``.
+
+    ``eye`` (3,): a camera centre in the cloud's coordinates (metres). Normals are zeros where the cloud has none.
+    """
+    P, N = np.asarray(cloud.points), np.asarray(cloud.normals)
+    if len(N) != len(P):
+        return P, np.zeros_like(P)
+    return P, np.where(((eye - P) * N).sum(1, keepdims=True) < 0, -N, N)
+
+
+def within(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) bool: which of ``points`` (N, 3) lie within ``radius`` (metres) of one of ``ref`` (M, 3)."""
+    from scipy.spatial import cKDTree
+
+    if not len(points):
+        return np.zeros(0, bool)
+    d, _ = cKDTree(ref).query(points, k=1, distance_upper_bound=radius)
+    return np.isfinite(d)

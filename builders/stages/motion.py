@@ -16,7 +16,7 @@ from functools import partial
 from typing import Literal
 
 import numpy as np
-from egotraj_builders.stages.clouds import make_cloud
+from egotraj_builders.stages.clouds import facing_normals, make_cloud, within
 from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.rotation import joint_step, pnp_step, refine_against_first, robust_kabsch
 from egotraj_builders.stages.symmetry import Symmetry
@@ -98,21 +98,6 @@ def _grey_frames(clip, look: _Look, frames: set[int]) -> dict:
             for k in frames}
 
 
-def _facing_first(source, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The points and unit normals of an Open3D cloud, each normal turned to face the first camera ``pose0``."""
-    P, N = np.asarray(source.points), np.asarray(source.normals)
-    if len(N) != len(P):
-        return P, np.zeros_like(P)
-    return P, np.where(((pose0[:3, 3] - P) * N).sum(1, keepdims=True) < 0, -N, N)
-
-
-def _near(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
-    if not len(points):
-        return np.zeros(0, bool)
-    d, _ = cKDTree(ref).query(points, k=1, distance_upper_bound=radius)
-    return np.isfinite(d)
-
-
 class TrackedMotion:
     """Motion from tracked points, each step refined against the first frame's object cloud.
 
@@ -136,14 +121,12 @@ class TrackedMotion:
             slide along a stripe), ``tracks`` (the tracks' 3D increments chained from step to step) or
             ``refinement`` (as for any object; its geometry cannot see that turn and pulls it back towards
             the first frame's).
-        refute_share: ``photometric``: where the depth refuses the pixels' turn (``twist_depth_ratio``) in this
-            share of the steps or more, the object is not a surface of revolution after all (a spoon, a knife:
-            under noisy depth their first-frame cloud can pass the symmetry test), and the clip is fitted again
-            as an object that is not symmetric (``MotionFit.refuted``). Tuning seeds at 2 % depth error: the
-            depth refused no turn in any of 12 clips with a fitted turn (cans, bottles, bowls, a sphere, a mug
-            whose handle was out of sight), and 12-26 % of the turns of the 4 spoons and knives the test had
-            marked; refitted, their rotation error fell from 8.1° to 5.2° (mean). Any share from 1 % to 12 %
-            separates the two; 5 % leaves room on both sides. None: never.
+        refute_share: ``photometric``: where the depth refuses the turn (``twist_depth_ratio``) in this share of
+            the steps or more, the object is not a surface of revolution after all (a spoon or a knife, whose
+            cloud passed the symmetry test under noisy depth): the clip is fitted again as not symmetric
+            (``MotionFit.refuted``). Tuning seeds at 2 %: no turn refused in 12 clips with a fitted turn (cans,
+            bottles, bowls, a sphere, a mug with its handle out of sight), 12-26 % of those of the 4 marked spoons
+            and knives (refitted: 8.1° -> 5.2° mean). Any share from 1 % to 12 % separates them; None: never.
         twist_key_deg: ``photometric``: the turn is measured against a key frame, not frame t-1, until the
             object has turned by this much (degrees) since it, so that increments too small to see from one
             frame to the next are not lost; 0: always frame t-1.
@@ -153,13 +136,14 @@ class TrackedMotion:
             refinement's swing and position, unless the pixels contradict those (the refinement's pose costs
             four times the fit's) and then all of the fit; ``twist``: always the turn only; ``pose``: always
             all of it; ``none``: no fit.
-        twist_depth_ratio: the depth's say over the pixels' turn (and fit). A candidate is kept only where it
-            moves the first frame's points no farther from frame t's depth than this times the refinement's
-            pose does (:func:`depth_residual`, RMS over the points facing the camera); else the next candidate
-            (the whole fit, then the turn only), else the step is taken as for an object that is not symmetric
-            (``pose_polish_ratio``; the refinement where that is None). A turn about a true axis leaves that
-            distance as it was; one of an object the symmetry test took for symmetric by mistake (a spoon
-            under noisy depth) does not. 1.35 was chosen on tuning seeds; None: no test.
+        twist_depth_ratio: the depth's say over the turn (the pixels' turn and fit; the tracks' where the points
+            make no revolved side). A candidate is kept only where it moves the first frame's points no farther
+            from frame t's depth than this times the refinement's pose does (:func:`depth_residual`, RMS over the
+            points facing the camera); else the next candidate (the whole fit, then the turn only), else the step
+            as for an object that is not symmetric (``pose_polish_ratio``; the refinement where that is None, or
+            for the tracks' turn). A turn about a true axis leaves that distance as it was; one of an object the
+            symmetry test took for symmetric by mistake (a spoon under noisy depth) does not (the tracks' turn
+            had no test until stop 34: diagnosis clip 1141 at 2 %, 45° -> 6.0°). 1.35: tuning seeds; None: no test.
         pose_polish_ratio: an object that is not symmetric: its refined pose is fitted to the pixels of frame
             0 and frame t-1 (:func:`pose_by_photometry`), and the fit is kept where the refinement's pose costs
             this many times the fit's and the depth does not contradict the fit (``twist_depth_ratio``). Noisy
@@ -168,9 +152,8 @@ class TrackedMotion:
             rotation is fitted the same way, about its centre (15 tuning spheres at 2 %: GD 2.59° -> 1.72°).
         consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
             whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
-            tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about
-            its axis, where colored ICP's geometry pulls back towards the first frame) against what the
-            images show. None: no test.
+            tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about its
+            axis, where colored ICP's geometry pulls back towards the first frame). None (default): no test.
     """
 
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
@@ -182,9 +165,8 @@ class TrackedMotion:
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
                  consistency_px: float | None = None, refute_share: float | None = 0.05):
         """Keep the parameters."""
-        self.refute_share = refute_share
-        self.twist_depth_ratio, self.pose_polish_ratio = twist_depth_ratio, pose_polish_ratio
-        self.consistency_px, self.symmetric_twist = consistency_px, symmetric_twist
+        self.refute_share, self.twist_depth_ratio, self.consistency_px = refute_share, twist_depth_ratio, consistency_px
+        self.pose_polish_ratio, self.symmetric_twist = pose_polish_ratio, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
         self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
         self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
@@ -265,10 +247,28 @@ class TrackedMotion:
         if self.symmetric_twist == "photometric":
             if look.surface is None:  # once per clip
                 look.surface = revolved_surface(x.points, x.symmetry)
-                look.source = _facing_first(source, x.poses[0])
+                look.source = facing_normals(source, x.poses[0][:3, 3])
             if len(look.surface[0]):
                 return self._photometric_twist(clip, x, M, init, M_prev, t, look, target)
-        return twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
+        out = twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
+        return out if look.source is None else self._depth_checked(out, M, look, target, x.poses[t], t)
+
+    def _depth_checked(self, turned: np.ndarray, M: np.ndarray, look: _Look, target, pose_t, t: int) -> np.ndarray:
+        """The tracks' turn ``turned`` of the refined ``M``, or ``M`` where the depth refuses the turn.
+
+        The same test as for the pixels' turn (``twist_depth_ratio``); the step counts among the turns fitted
+        and a refusal among those refused (``refute_share``). No test without frame t's points ``target``.
+        """
+        if self.twist_depth_ratio is None or target is None or not len(target):
+            return turned
+        look.turned.append(t)
+        if turned is M:
+            return M
+        geo = self._depth_distance(look, target, pose_t)
+        if geo(turned) > self.twist_depth_ratio * geo(M):
+            look.refused.append(t)
+            return M
+        return turned
 
     def _photometric_twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray,
                            t: int, look: _Look, target: np.ndarray) -> np.ndarray:
@@ -325,7 +325,7 @@ class TrackedMotion:
         contradict the fit (``twist_depth_ratio``; ``geo``: :meth:`_depth_distance` where the caller has it).
         """
         if look.source is None:
-            look.source = _facing_first(source, x.poses[0])
+            look.source = facing_normals(source, x.poses[0][:3, 3])
         if not len(look.source[0]) or not np.any(look.source[1]):
             return M
         grey = _grey_frames(clip, look, {0, t - 1, t})
@@ -395,6 +395,6 @@ class TrackedMotion:
         pts, valid = backproject_depth(np.where(win, full, np.nan), clip.K)
         tgt = transform_points(x.poses[t], pts[valid])
         rgb = clip.rgb[t][valid].astype(np.float64) / 255.0
-        near = _near(tgt, pred, 2.0 * self.refine_max_dist)
+        near = within(tgt, pred, 2.0 * self.refine_max_dist)
         return *refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
                                      lambda_geometric=self.refine_lambda), tgt[near]

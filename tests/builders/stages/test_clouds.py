@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from egotraj_builders.stages.clouds import off_surface, surface_centroid
 
 from egotraj_data.geometry import backproject_depth
@@ -60,3 +61,18 @@ def test_the_centroid_of_a_surface_does_not_move_away_from_a_hole_in_its_depth()
     assert np.linalg.norm(seen - whole) > 0.01
     assert np.linalg.norm(filled - whole) < 0.1 * np.linalg.norm(seen - whole)
     assert np.isnan(surface_centroid(holed, mask, np.zeros_like(mask), K)).all()
+
+
+def test_normals_are_turned_to_face_the_eye_and_nearness_has_a_radius():
+    o3d = pytest.importorskip("open3d")
+    from egotraj_builders.stages.clouds import facing_normals, within
+
+    pts = np.array([[0.0, 0.0, 1.0], [0.1, 0.0, 1.0]])
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    cloud.normals = o3d.utility.Vector3dVector(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
+    P, N = facing_normals(cloud, np.zeros(3))  # the eye at the origin, in front of the points' -z side
+    np.testing.assert_array_equal(P, pts)
+    np.testing.assert_array_equal(N, [[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    assert not facing_normals(o3d.geometry.PointCloud(cloud.points), np.zeros(3))[1].any()  # no normals: zeros
+    assert within(pts, pts[:1] + [0.0, 0.0, 0.009], 0.01).tolist() == [True, False]
+    assert within(np.zeros((0, 3)), pts, 0.01).shape == (0,)

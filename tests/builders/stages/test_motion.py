@@ -233,3 +233,28 @@ def test_turns_the_depth_refuses_refute_the_symmetry_and_the_clip_is_fitted_agai
     assert fit.quality["turn_refused"].sum() == refused_steps  # what refuted it is kept with the refit
     assert fit.quality["turn_fitted"].sum() == 20
     assert not TrackedMotion(refute_share=None).fit(clip, x).refuted
+
+
+@pytest.mark.parametrize("refused", [False, True])
+def test_a_turn_from_the_tracks_the_depth_refuses_is_not_kept_and_counts_as_refused(monkeypatch, refused):
+    """Points that make no revolved side (a lid, or a spoon taken for symmetric): the tracks' turn, checked by depth."""
+    import egotraj_builders.stages.motion as motion
+
+    M, turned = np.eye(4), _turn(20.0, np.zeros(3))
+    monkeypatch.setattr(motion, "revolved_surface", lambda *a, **k: (np.zeros((0, 3)), np.zeros((0, 3))))
+    monkeypatch.setattr(motion, "facing_normals", lambda *a, **k: (np.zeros((1, 3)), np.zeros((1, 3))))
+    monkeypatch.setattr(motion, "twist_by_reprojection", lambda *a, **k: turned)
+    # the depth: the refinement's pose fits; the turn moves the points 2 (refused) or 1.2 (kept) times as far
+    monkeypatch.setattr(motion, "depth_residual", lambda P, **k: 1.0 if P is M else (2.0 if refused else 1.2))
+    sym = SimpleNamespace(quality="axis_symmetric", axis=np.array([0.0, 1.0, 0.0]), point=np.zeros(3))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (3, 1, 1)), points=np.zeros((5, 3)), symmetry=sym,
+                        tracks=SimpleNamespace(uv=np.zeros((3, 5, 2))))
+    look = motion._Look()
+    out = TrackedMotion()._twist(SimpleNamespace(K=K), x, M, M, M, np.zeros((5, 3)), np.ones(5, bool), 2, look,
+                                 source=object(), target=np.zeros((5, 3)))
+    assert out is (M if refused else turned)
+    assert look.turned == [2] and look.refused == ([2] if refused else [])
+    look = motion._Look()  # no depth test: the tracks' turn as it is, and nothing counted
+    out = TrackedMotion(twist_depth_ratio=None)._twist(SimpleNamespace(K=K), x, M, M, M, np.zeros((5, 3)),
+                                                       np.ones(5, bool), 2, look, source=object(), target=None)
+    assert out is turned and look.turned == [] and look.refused == []
