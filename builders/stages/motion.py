@@ -16,11 +16,12 @@ from functools import partial
 from typing import Literal
 
 import numpy as np
-from egotraj_builders.stages.clouds import facing_normals, make_cloud, within
+from egotraj_builders.stages.clouds import facing_normals, make_cloud
 from egotraj_builders.stages.photometric_plane import blurred_frames
-from egotraj_builders.stages.rotation import joint_step, pnp_step, refine_against_first, robust_kabsch
+from egotraj_builders.stages.refinement import refine_step
+from egotraj_builders.stages.rotation import joint_step, pnp_step, robust_kabsch
 from egotraj_builders.stages.symmetry import Symmetry
-from egotraj_builders.stages.track import Tracks, lift_tracks, median_depth
+from egotraj_builders.stages.track import Tracks, lift_tracks
 from egotraj_builders.stages.twist import (
     depth_residual,
     grey_levels,
@@ -34,7 +35,7 @@ from egotraj_builders.stages.twist import (
 )
 from scipy.spatial import cKDTree
 
-from egotraj_data.geometry import backproject_depth, geodesic_angle, se3, transform_points
+from egotraj_data.geometry import geodesic_angle, se3, transform_points
 
 
 @dataclass
@@ -112,6 +113,11 @@ class TrackedMotion:
         refine_max_rmse: a refinement is kept only if its inlier RMSE (m) is below this ...
         refine_min_fitness: ... and its fitness (share of the source within ``refine_max_dist``) above this.
         window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
+        glide_start: refine each step from a second start too, the motion continued at the last step's velocity
+            (at rest before step 1), and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape):
+            where the tracks slide (along a knife, on a turning spoon) or are lost (a box shaken), their start
+            can leave the refinement in a wrong minimum that it fits as tightly. Diagnosis set 1140-1159 at 2 %:
+            GD obs 3.12 / 14.08° -> 2.56 / 6.77° (mean / worst); at exact depth a lost box 65.8° -> 0.3°.
         symmetric_twist: for an object whose shape is a surface of revolution (``MotionInputs.symmetry``), where
             the turn about its axis comes from, the refinement keeping the rest (which its geometry fixes):
             ``photometric`` (default: the turn at which frame t's pixels of the whole revolved surface best
@@ -159,7 +165,7 @@ class TrackedMotion:
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
                  depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003,
                  refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
-                 refine_min_fitness: float = 0.3, window_margin_px: int = 15,
+                 refine_min_fitness: float = 0.3, window_margin_px: int = 15, glide_start: bool = True,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
@@ -172,6 +178,7 @@ class TrackedMotion:
         self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
         self.refine_max_dist, self.refine_max_rmse = refine_max_dist, refine_max_rmse
         self.refine_min_fitness, self.window_margin_px = refine_min_fitness, window_margin_px
+        self.glide_start = glide_start
 
     def fit(self, clip, x: MotionInputs) -> MotionFit:
         """Lift the tracks, fit every step, refine it; ``drop`` when fewer than 3 points have depth at t=0."""
@@ -213,7 +220,7 @@ class TrackedMotion:
                 tracked = self.motion_init == "kabsch" and keep.sum() >= 3
                 M[t] = robust_kabsch(xyz[0, keep], xyz[t, keep])[0] if tracked else init
                 continue
-            M[t], fit_q[t], rmse_q[t], target = self._refine(clip, x, source, init, t)
+            M[t], fit_q[t], rmse_q[t], target = self._refine_from(clip, x, source, init, M[:t], t)
             sel = ok[0] & x.tracks.visible[t]
             err = partial(reprojection_px, X0=xyz[0], uv=x.tracks.uv[t], sel=sel, K=clip.K, pose_t=x.poses[t])
             if fit_q[t] < self.refine_min_fitness or not rmse_q[t] <= self.refine_max_rmse:  # trust only a tight fit
@@ -366,35 +373,23 @@ class TrackedMotion:
 
     def _refine(self, clip, x: MotionInputs, source, init: np.ndarray,
                 t: int) -> tuple[np.ndarray, float, float, np.ndarray]:
-        """Colored ICP of the first-frame cloud onto frame t's points in a window around the prediction.
+        """Step t refined from the start ``init`` (:func:`~egotraj_builders.stages.refinement.refine_step`)."""
+        return refine_step(source, init, clip.K, clip.rgb[t], x.depth[t], x.poses[t],
+                           None if x.dynamic is None else x.dynamic[t], max_dist=self.refine_max_dist,
+                           lambda_geometric=self.refine_lambda, margin_px=self.window_margin_px,
+                           depth_window=self.depth_window)
 
-        Returns the refined motion, its fitness and inlier RMSE, and the target points (first-frame coordinates).
+    def _refine_from(self, clip, x: MotionInputs, source, init: np.ndarray, kept: np.ndarray,
+                     t: int) -> tuple[np.ndarray, float, float, np.ndarray]:
+        """:meth:`_refine` from the tracks' start and, with ``glide_start``, from the glide (``kept``: M(0..t-1)).
+
+        The glide's fit replaces the tracks' where it is tighter (a lower inlier RMSE) and covers as much of the
+        object (a fitness no more than 0.02 lower). Not for a surface of revolution (``x.symmetry``): its shape
+        cannot choose between starts that differ in its turn about the axis.
         """
-        src_pts = np.asarray(source.points)
-        H, W = x.depth.shape[1:]
-        pred = transform_points(init, src_pts)
-        cam = transform_points(np.linalg.inv(x.poses[t]), pred)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            u = clip.K[0, 0] * cam[:, 0] / cam[:, 2] + clip.K[0, 2]
-            v = clip.K[1, 1] * cam[:, 1] / cam[:, 2] + clip.K[1, 2]
-        good = np.isfinite(u) & np.isfinite(v)
-        if good.sum() < 3:
-            return init, 0.0, float("nan"), np.zeros((0, 3))
-        m = self.window_margin_px
-        x1, x2 = int(max(0, u[good].min() - m)), int(min(W, u[good].max() + m + 1))
-        y1, y2 = int(max(0, v[good].min() - m)), int(min(H, v[good].max() + m + 1))
-        win = np.zeros((H, W), bool)
-        win[y1:y2, x1:x2] = True
-        if x.dynamic is not None:
-            win &= ~x.dynamic[t]
-        crop = x.depth[t, y1:y2, x1:x2]
-        if self.depth_window > 1:
-            crop = median_depth(crop, self.depth_window)
-        full = np.full(x.depth.shape[1:], np.nan, dtype=np.float32)
-        full[y1:y2, x1:x2] = crop
-        pts, valid = backproject_depth(np.where(win, full, np.nan), clip.K)
-        tgt = transform_points(x.poses[t], pts[valid])
-        rgb = clip.rgb[t][valid].astype(np.float64) / 255.0
-        near = within(tgt, pred, 2.0 * self.refine_max_dist)
-        return *refine_against_first(source, tgt[near], rgb[near], init, max_dist=self.refine_max_dist,
-                                     lambda_geometric=self.refine_lambda), tgt[near]
+        fit = self._refine(clip, x, source, init, t)
+        if not self.glide_start or getattr(x.symmetry, "quality", "ok") != "ok":
+            return fit
+        glide = kept[-1] if t == 1 else kept[-1] @ np.linalg.inv(kept[-2]) @ kept[-1]  # at rest before step 1
+        other = self._refine(clip, x, source, glide, t)
+        return other if np.isfinite(other[2]) and other[1] >= fit[1] - 0.02 and not other[2] >= fit[2] else fit

@@ -258,3 +258,38 @@ def test_a_turn_from_the_tracks_the_depth_refuses_is_not_kept_and_counts_as_refu
     out = TrackedMotion(twist_depth_ratio=None)._twist(SimpleNamespace(K=K), x, M, M, M, np.zeros((5, 3)),
                                                        np.ones(5, bool), 2, look, source=object(), target=None)
     assert out is turned and look.turned == [] and look.refused == []
+
+
+@pytest.mark.parametrize("other, takes_glide", [((0.95, 0.001), True), ((0.95, 0.003), False), ((0.9, 0.001), False)])
+def test_each_step_is_also_refined_from_the_glide_and_the_tighter_fit_is_kept(other, takes_glide):
+    """The tracks' start (fitness 0.95, RMSE 2 mm) against the glide's: kept where tighter and as complete."""
+    clip, x, xyz, truth = _scene(T=5)
+    ok, off = np.ones(xyz.shape[:2], bool), _turn(1.0, np.array([0, 0, 0.5]))
+    calls = []
+
+    def refine(self, clip, x, source, init, t):  # the first start of a step is the tracks', the second the glide
+        calls.append((t, init))
+        if [s for s, _ in calls].count(t) == 2:
+            return truth[t], *other, np.zeros((0, 3))
+        return off @ truth[t], 0.95, 0.002, np.zeros((0, 3))
+
+    m = TrackedMotion()
+    m._refine = refine.__get__(m)
+    M, q = m.fit_steps(clip, x, xyz, ok, source=None)
+    want = truth if takes_glide else np.stack([np.eye(4)] + [off @ truth[t] for t in range(1, 5)])
+    np.testing.assert_allclose(M, want, atol=1e-12)
+    glides = [init for i, (t, init) in enumerate(calls) if [s for s, _ in calls[:i + 1]].count(t) == 2]
+    np.testing.assert_allclose(glides[0], np.eye(4))  # at rest before step 1 ...
+    for t in range(2, 5):  # ... then the last step's motion continued
+        np.testing.assert_allclose(glides[t - 1], M[t - 1] @ np.linalg.inv(M[t - 2]) @ M[t - 1], atol=1e-12)
+    calls.clear()
+    m = TrackedMotion(glide_start=False)
+    m._refine = refine.__get__(m)
+    m.fit_steps(clip, x, xyz, ok, source=None)
+    assert [t for t, _ in calls] == [1, 2, 3, 4]  # one start per step
+    calls.clear()  # a surface of revolution: its shape cannot choose between starts that differ in its turn
+    sym = replace(x, symmetry=SimpleNamespace(quality="axis_symmetric"))
+    m = TrackedMotion()
+    m._refine = refine.__get__(m)
+    m._refine_from(clip, sym, None, truth[2], truth[:2], 2)
+    assert len(calls) == 1
