@@ -114,10 +114,12 @@ class TrackedMotion:
         refine_min_fitness: ... and its fitness (share of the source within ``refine_max_dist``) above this.
         window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
         glide_start: refine each step from a second start too, the motion continued at the last step's velocity
-            (at rest before step 1), and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape):
-            where the tracks slide (along a knife, on a turning spoon) or are lost (a box shaken), their start
-            can leave the refinement in a wrong minimum that it fits as tightly. Diagnosis set 1140-1159 at 2 %:
-            GD obs 3.12 / 14.08° -> 2.56 / 6.77° (mean / worst); at exact depth a lost box 65.8° -> 0.3°.
+            (at rest before step 1), and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape).
+            Where the tracks slide (along a knife) or are lost (a box shaken), their start can leave the
+            refinement in a wrong minimum it fits as tightly (diagnosis 1140-1159 at 2 %: 3.12 / 14.08° -> 2.56 /
+            6.77° GD obs; a lost box at exact depth 65.8° -> 0.3°). Off by default: held out, it also kept takes
+            and clips with lost tracks far off, which curation takes as pinned by a tight refinement (raw
+            1070-1079 at exact depth 2.00 / 10.77° -> 5.25 / 54.90°; clip 1100-1119 at 5 %, three more kept at 26°).
         symmetric_twist: for an object whose shape is a surface of revolution (``MotionInputs.symmetry``), where
             the turn about its axis comes from, the refinement keeping the rest (which its geometry fixes):
             ``photometric`` (default: the turn at which frame t's pixels of the whole revolved surface best
@@ -165,7 +167,7 @@ class TrackedMotion:
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
                  depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003,
                  refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
-                 refine_min_fitness: float = 0.3, window_margin_px: int = 15, glide_start: bool = True,
+                 refine_min_fitness: float = 0.3, window_margin_px: int = 15, glide_start: bool = False,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,

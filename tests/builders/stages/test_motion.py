@@ -273,7 +273,7 @@ def test_each_step_is_also_refined_from_the_glide_and_the_tighter_fit_is_kept(ot
             return truth[t], *other, np.zeros((0, 3))
         return off @ truth[t], 0.95, 0.002, np.zeros((0, 3))
 
-    m = TrackedMotion()
+    m = TrackedMotion(glide_start=True)
     m._refine = refine.__get__(m)
     M, q = m.fit_steps(clip, x, xyz, ok, source=None)
     want = truth if takes_glide else np.stack([np.eye(4)] + [off @ truth[t] for t in range(1, 5)])
@@ -283,13 +283,13 @@ def test_each_step_is_also_refined_from_the_glide_and_the_tighter_fit_is_kept(ot
     for t in range(2, 5):  # ... then the last step's motion continued
         np.testing.assert_allclose(glides[t - 1], M[t - 1] @ np.linalg.inv(M[t - 2]) @ M[t - 1], atol=1e-12)
     calls.clear()
-    m = TrackedMotion(glide_start=False)
+    m = TrackedMotion()  # off by default
     m._refine = refine.__get__(m)
     m.fit_steps(clip, x, xyz, ok, source=None)
     assert [t for t, _ in calls] == [1, 2, 3, 4]  # one start per step
     calls.clear()  # a surface of revolution: its shape cannot choose between starts that differ in its turn
     sym = replace(x, symmetry=SimpleNamespace(quality="axis_symmetric"))
-    m = TrackedMotion()
+    m = TrackedMotion(glide_start=True)
     m._refine = refine.__get__(m)
     m._refine_from(clip, sym, None, truth[2], truth[:2], 2)
     assert len(calls) == 1
