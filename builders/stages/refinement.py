@@ -47,14 +47,11 @@ def refine_step(source, init: np.ndarray, K: np.ndarray, rgb_t: np.ndarray, dept
     win = target_window(pred, K, pose_t, depth_t.shape, margin_px)
     if win is None:
         return init, 0.0, float("nan"), np.zeros((0, 3))
-    keep = np.zeros(depth_t.shape, bool)
-    keep[win] = True
+    full = np.full(depth_t.shape, np.nan, dtype=np.float32)  # the window's depth, NaN elsewhere and on hands
+    full[win] = depth_t[win] if depth_window <= 1 else median_depth(depth_t[win], depth_window)
     if dynamic_t is not None:
-        keep &= ~dynamic_t
-    crop = depth_t[win] if depth_window <= 1 else median_depth(depth_t[win], depth_window)
-    full = np.full(depth_t.shape, np.nan, dtype=np.float32)
-    full[win] = crop
-    pts, valid = backproject_depth(np.where(keep, full, np.nan), K)
+        full[dynamic_t] = np.nan
+    pts, valid = backproject_depth(full, K)
     tgt = transform_points(pose_t, pts[valid])
     rgb = rgb_t[valid].astype(np.float64) / 255.0
     near = within(tgt, pred, 2.0 * max_dist)
