@@ -22,7 +22,10 @@ class SupportPlaneCalibration:
     fractions). ``lead_in_scale``: measure the object's own depth scale in the lead-in
     (:func:`~egotraj_builders.stages.object_scale.object_scale`, with the keyword arguments ``object_scale``),
     where the poses are metric and the clip has a lead-in with camera poses; every frame's depth is then
-    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field`. ``object_scale_spread``: how far
+    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field`. The object's halves may
+    disagree by as much as the depth bends the table beside it
+    (:func:`~egotraj_builders.stages.support_plane.plane_roughness`, passed as ``depth_roughness``; without a
+    support plane, by any amount). ``object_scale_spread``: how far
     the factor reaches from the object, in object radii (σ of its fall-off; None: everywhere). 3 (1 until stop
     32): a lifted or pushed object keeps the scale it was measured with over the few radii it moves, so the
     rigid fit does not compare a frame-0 shape with a rescaled one (tuning sets, GD obs at 2 % / exact: clip
@@ -53,12 +56,14 @@ class SupportPlaneCalibration:
                 or lead.T_world_camera is None or clip.T_world_camera is None):
             return depth, cal
         from egotraj_builders.stages.object_scale import correction_field, object_scale
+        from egotraj_builders.stages.support_plane import plane_roughness
 
         from egotraj_data.geometry import se3_inverse
 
         poses = se3_inverse(clip.T_world_camera[0]) @ np.concatenate([clip.T_world_camera[:1], lead.T_world_camera])
+        rough = np.inf if cal.plane is None else plane_roughness(depth[0], clip.K, cal.plane, mask)  # NaN: unknown
         s, cal.object_scale = object_scale(np.concatenate([clip.rgb[:1], lead.rgb]), clip.K, poses, depth[0], mask,
-                                           **(self.object_scale or {}))
+                                           **{"depth_roughness": rough, **(self.object_scale or {})})
         if s is not None:
             depth = (depth * correction_field(mask, s, self.object_scale_spread)[None]).astype(np.float32)
         return depth, cal

@@ -34,7 +34,9 @@ def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tupl
 def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: np.ndarray, mask0: np.ndarray, *,
                  blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 8, erode_px: int = 2, max_pixels: int = 8000,
                  min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.3,
-                 max_rel_sd: float = 0.004, max_offset_change: float | None = 0.015) -> tuple[float | None, dict]:
+                 max_rel_sd: float = 0.004, max_offset_change: float | None = 0.015,
+                 split_halves: bool = True, depth_roughness: float = 0.0,
+                 self_occlusion: bool = True) -> tuple[float | None, dict]:
     """The factor ``s`` that makes the object's first-frame depth metric, from frames where it is at rest.
 
     Frame 0 of ``images`` is the first frame of the action (where ``depth0`` and ``mask0`` are); frames 1..
@@ -58,6 +60,27 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     synthetic Ego-Exo4D MP4s (tuning takes, exact depth) the fits accepted before erred by 1.3 % on average
     and up to 6.3 %; of those the test keeps, 0.6 %.
 
+    The fit's standard error (from its residuals) takes every pixel's error as independent; what the warp
+    does not model (an image codec's blocks fixed to the pixel grid, a silhouette with the background moving
+    behind it, a hand over one side) errs alike over a region and leaves it far too small. With
+    ``split_halves`` the object's pixels are also split at their median column, then row, each half fitted
+    alone, and ``|s_a - s_b| / (s_a + s_b)`` (the standard error of two independent halves' mean) taken at the
+    larger split; the fit is refused where it is above ``max_rel_sd``. On nine clip sets at exact depth
+    (the tuning list and the held-out family; JPEG frames), where ``s`` should be 1, the 11 fits more than
+    0.8 % off (low-contrast bowls, a bottle behind a hand) claimed 0.02-0.26 %, and their halves gave
+    0.26-2.7 % (10 of them above 0.4 %); of the 163 within 0.3 %, 11 were above 0.4 % (median 0.07 %).
+
+    Under a depth error the halves also disagree where the error itself differs over the object, and the
+    whole object's factor is then still the right one for its centroid. So the halves may disagree by as much
+    as the same depth bends the table beside the object (``depth_roughness``), where that is more: refused at
+    ``max_rel_sd`` alone, tuning seeds 62 and 78 at 2 % went from first-frame errors of 0.21 and 0.07 cm to
+    1.27 and 0.70. Where no support plane calibrated the depth, its error on the object is unknown and at
+    least the estimator's own, so a fit known to a few tenths of a percent is kept (``depth_roughness`` inf):
+    refused, three such clips at 2 % went from 0.06-0.28 cm to 0.28-1.02.
+
+    With ``self_occlusion`` the pixels where the object hides part of itself in a lead-in frame are left out
+    of that frame (:func:`self_hidden`): a bowl's near rim covers part of its inside as the head moves.
+
     Args:
         images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey): the first action frame, then the lead-in frames.
         K: (3, 3) pinhole intrinsics.
@@ -78,18 +101,27 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         max_rel_sd: largest accepted relative standard error of ``s``.
         max_offset_change: largest accepted relative change of ``s`` when frame 0 may also shift (None: not
             tested).
+        split_halves: also take the standard error from the object's halves (above); an object whose halves
+            cannot be fitted (fewer than ``min_pixels // 2`` pixels, or 100 in view) is not split.
+        self_occlusion: leave out, in each lead-in frame, the pixels where the object hides part of itself
+            (:func:`self_hidden`).
+        depth_roughness: how far the depth bends the table beside the object
+            (:func:`~egotraj_builders.stages.support_plane.plane_roughness`; 0: a table read exactly; inf or
+            NaN: unknown, as where no support plane calibrated the depth). The halves' standard error is refused
+            above the larger of it and ``max_rel_sd``.
 
     Returns:
-        ``(s or None, report)``; the report has ``scale`` (the fitted ``s``, also when refused), ``rel_sd``,
-        ``pixels``, ``frames``, ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not
-        tested) and ``reason`` (why it was refused, "" when accepted).
+        ``(s or None, report)``; the report has ``scale`` (the fitted ``s``, also when refused), ``rel_sd``
+        (the fit's own), ``split_sd`` (from the halves, NaN when not split), ``pixels``, ``frames``,
+        ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not tested) and ``reason`` (why it
+        was refused, "" when accepted).
     """
     import cv2
 
     T = len(images)
     base = float(np.linalg.norm(poses[1:, :3, 3], axis=1).max(initial=0.0))
-    report = {"scale": float("nan"), "rel_sd": float("nan"), "pixels": 0, "frames": T - 1, "baseline_m": base,
-              "offset_scale": float("nan"), "reason": ""}
+    report = {"scale": float("nan"), "rel_sd": float("nan"), "split_sd": float("nan"), "pixels": 0, "frames": T - 1,
+              "baseline_m": base, "offset_scale": float("nan"), "reason": ""}
 
     def refuse(reason: str):
         report["reason"] = reason
@@ -104,7 +136,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
     inv = np.linalg.inv(poses)  # camera t from first
-    fit = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels)
+    hidden = self_hidden(depth0, (vv, uu), K, inv, gray.shape[1:]) if self_occlusion else None
+    fit = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, hidden=hidden)
     if fit is None:
         return refuse(f"fewer than {min_pixels} usable pixel measurements")
     s, rel_sd, n_px = fit
@@ -114,18 +147,28 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if rel_sd > max_rel_sd:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     if max_offset_change is not None:
-        moved = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, offset=True)
+        moved = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, offset=True,
+                           hidden=hidden)
         report["offset_scale"] = float("nan") if moved is None else moved[0]
         if not abs(report["offset_scale"] / s - 1) <= max_offset_change:
             return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "
                           f"{max_offset_change} apart)")
+    if split_halves:
+        report["split_sd"] = _split_sd(gray, K, inv, depth0, (vv, uu), (blurs, iters, max_pixels), min_pixels // 2,
+                                       hidden)
+        limit = max(max_rel_sd, depth_roughness) if np.isfinite(depth_roughness) else np.inf  # NaN: unknown
+        if report["split_sd"] > limit:  # NaN: too small to split, not tested
+            return refuse(f"the object's halves disagree: relative standard error {report['split_sd']:.4f} above "
+                          f"{limit:.4f} (the fit's own {rel_sd:.4f})")
     return s, report
 
 
-def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False):
+def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False,
+               hidden: np.ndarray | None = None):
     """Gauss-Newton on ``s`` (and, with ``offset``, frame 0's 2D shift in pixels): ``(s, rel. sd, pixels)`` or None.
 
-    ``inv``: ``T_t_from_first`` per frame; ``pix``: ``(v, u)`` of the measured pixels of frame 0.
+    ``inv``: ``T_t_from_first`` per frame; ``pix``: ``(v, u)`` of the measured pixels of frame 0; ``hidden``:
+    (T, H, W) bool, pixels of each frame left out (:func:`self_hidden`).
     """
     vv, uu = pix
     d = depth0[vv, uu].astype(float)
@@ -143,7 +186,7 @@ def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, mi
             J[:, :, 0] = dk[:, None] * r
             J[:, 0, 1], J[:, 1, 2] = theta[0] * dk / K[0, 0], theta[0] * dk / K[1, 1]
             A, b, wrss, used = photometric_normal_equations(theta[0] * J[:, :, 0], J[:, :, :k], I0, frames,
-                                                            (g, gx, gy), inv, K)
+                                                            (g, gx, gy), inv, K, moving=hidden)
             if used < min_pixels or A[0, 0] <= 0:
                 return None
             delta = -np.linalg.lstsq(A, b, rcond=None)[0]
@@ -154,6 +197,58 @@ def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, mi
     with np.errstate(all="ignore"):
         var = np.linalg.pinv(A)[0, 0] * wrss / max(used - k, 1)
     return float(theta[0]), float(np.sqrt(max(var, 0.0)) / theta[0]), n_px
+
+
+def self_hidden(depth0: np.ndarray, pix, K: np.ndarray, inv: np.ndarray, shape: tuple[int, int], *,
+                margin: float = 0.05) -> np.ndarray:
+    """(T, H, W) bool: the pixels of each frame where the object's first-frame surface hides part of itself.
+
+    ``pix`` ``(v, u)``: the object's pixels in frame 0, with ``depth0`` (metres); ``inv``: ``T_t_from_first``
+    per frame. Carried into frame t, a point is hidden where another of them lands within a pixel of it more
+    than ``margin`` (relative; the margin of the photometric fits' occluder test) nearer: a bowl's near rim
+    over its inside as the head moves. Its pixel is marked, so what lands there (the hidden point and the rim's
+    point hiding it) is left out of that frame. Frame 0 hides nothing.
+    """
+    import cv2
+
+    vv, uu = pix
+    X0 = backproject_pixels(np.stack([uu, vv], 1).astype(float), depth0[vv, uu].astype(float), K)
+    out = np.zeros((len(inv), *shape), bool)
+    for t in range(1, len(inv)):
+        X = X0 @ inv[t][:3, :3].T + inv[t][:3, 3]
+        z = X[:, 2]
+        on = z > 0
+        u = np.rint(K[0, 0] * X[on, 0] / z[on] + K[0, 2]).astype(int)
+        v = np.rint(K[1, 1] * X[on, 1] / z[on] + K[1, 2]).astype(int)
+        inside = (u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
+        u, v, zt = u[inside], v[inside], z[on][inside].astype(np.float32)
+        near = np.full(shape, np.inf, np.float32)
+        np.minimum.at(near, (v, u), zt)
+        near = cv2.erode(near, np.ones((3, 3), np.uint8))  # the nearest point within a pixel
+        behind = zt > (1 + margin) * near[v, u]
+        out[t][v[behind], u[behind]] = True
+    return out
+
+
+def _split_sd(gray, K, inv, depth0, pix, fit_args: tuple, min_pixels: int, hidden: np.ndarray | None) -> float:
+    """``s``'s relative standard error from the halves of the object's pixels (``pix``: ``(v, u)``), at the worse split.
+
+    The pixels split at their median column, then row; ``|s_a - s_b| / (s_a + s_b)`` per split. A split with a
+    half that cannot be fitted with ``min_pixels`` is left out (a frame's fit needs 100 pixels in view: an
+    object of fewer than about 200 is not split), NaN when both are. ``fit_args``: ``(blurs, iters,
+    max_pixels)`` and ``hidden`` as in :func:`_fit_scale`.
+    """
+    vv, uu = pix
+    spreads = []
+    for coord in (uu, vv):
+        first = coord < np.median(coord)
+        if min(first.sum(), (~first).sum()) < min_pixels:
+            continue
+        fits = [_fit_scale(gray, K, inv, depth0, (vv[h], uu[h]), *fit_args, min_pixels, hidden=hidden)
+                for h in (first, ~first)]
+        if all(f is not None for f in fits):
+            spreads.append(abs(fits[0][0] - fits[1][0]) / (fits[0][0] + fits[1][0]))
+    return float(max(spreads, default=float("nan")))
 
 
 def correction_field(mask: np.ndarray, s: float, spread: float | None = 1.0) -> np.ndarray:

@@ -202,6 +202,44 @@ def test_the_objects_scale_is_refused_where_the_lead_in_cannot_show_it(case):
     assert s is None and reason in report["reason"], report
 
 
+def test_the_objects_scale_is_refused_where_its_halves_disagree():
+    """A depth error that differs within the object (one half 4 % far): no single factor makes it metric."""
+    from egotraj_builders.stages.object_scale import object_scale
+
+    poses = walk(7, [0.02, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    mask = object_mask(80, 95, 25)
+    right = np.mgrid[0:H, 0:W][1] >= 80  # the mask's centre column
+    depth0 = np.where(mask & right, exact[0] * 1.04, exact[0]).astype(np.float32)
+    blind, report = object_scale(images, K, poses, depth0, mask, split_halves=False)
+    assert blind is not None and report["rel_sd"] < 0.004 and 0.005 < 1 - blind < 0.035, report  # taken at its word
+    s, report = object_scale(images, K, poses, depth0, mask)
+    assert s is None and "halves disagree" in report["reason"] and report["split_sd"] > 0.01, report
+    rough, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=2 * report["split_sd"])
+    assert rough == blind  # a depth that bends the table by more: its error may differ over the object as much
+    unknown, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=np.inf)
+    assert unknown == blind  # no support plane calibrated the depth: its error there is unknown, and larger
+    s, report = object_scale(images, K, poses, exact[0].astype(np.float32), mask)
+    assert s is not None and report["split_sd"] < 0.004, report  # one error over the whole object: the halves agree
+
+
+def test_where_the_object_hides_part_of_itself_in_a_lead_in_frame_its_pixels_are_left_out():
+    """A near face (0.5 m) beside a far one (0.7 m); the head moves 3 cm sideways: the near face slides over the far."""
+    from egotraj_builders.stages.object_scale import self_hidden
+
+    depth0 = np.zeros((H, W), np.float32)
+    depth0[60:100, 60:80], depth0[60:100, 80:100] = 0.5, 0.7
+    pix = np.nonzero(depth0 > 0)
+    inv = np.stack([np.eye(4), se3(np.eye(3), np.array([0.03, 0.0, 0.0]))])  # T_t_from_first
+    hidden = self_hidden(depth0, pix, K, inv, (H, W))
+    assert not hidden[0].any()
+    v, u = np.nonzero(hidden[1])
+    # the near face's edge moves 112 * 0.03 / 0.5 = 6.7 px, the far face 4.8 px: it covers 1.9 px of it
+    assert 40 <= len(u) <= 160 and u.min() >= 84 and u.max() <= 87 and set(v) == set(range(60, 100)), (u, v)
+    flat = np.where(depth0 > 0, 0.5, 0).astype(np.float32)
+    assert not self_hidden(flat, pix, K, inv, (H, W)).any()  # a surface facing the camera hides nothing of itself
+
+
 def test_the_objects_scale_is_applied_on_it_and_fades_with_the_distance():
     from egotraj_builders.stages.object_scale import correction_field
 
@@ -281,7 +319,7 @@ def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
     s, report = object_scale(images, K, poses, depth0, mask)
     assert s is not None and abs(report["offset_scale"] / s - 1) < 1e-3, report  # nothing displaced: agreed
     images[0] = shifted(images[0], 0.3, 0.2)  # a codec's displacement, or an object that began to move
-    blind, _ = object_scale(images, K, poses, depth0, mask, max_offset_change=None)
+    blind, _ = object_scale(images, K, poses, depth0, mask, max_offset_change=None, split_halves=False)
     assert blind is not None and abs(blind - 1) > 0.02, blind  # taken for a 2 % scale error
     s, report = object_scale(images, K, poses, depth0, mask)
     assert s is None and "frame 0 may shift" in report["reason"], report
