@@ -79,7 +79,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     refused, three such clips at 2 % went from 0.06-0.28 cm to 0.28-1.02.
 
     With ``self_occlusion`` the pixels where the object hides part of itself in a lead-in frame are left out
-    of that frame (:func:`self_hidden`): a bowl's near rim covers part of its inside as the head moves.
+    of that frame (:func:`self_hidden`, with a margin of three times ``depth_roughness``, at least 5 %): a
+    bowl's near rim covers part of its inside as the head moves.
 
     Args:
         images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey): the first action frame, then the lead-in frames.
@@ -136,7 +137,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])
     inv = np.linalg.inv(poses)  # camera t from first
-    hidden = self_hidden(depth0, (vv, uu), K, inv, gray.shape[1:]) if self_occlusion else None
+    noisy = 3 * depth_roughness if np.isfinite(depth_roughness) else 0.0  # 3 robust sigmas of the depth's noise
+    hidden = self_hidden(depth0, (vv, uu), K, inv, gray.shape[1:], margin=max(0.05, noisy)) if self_occlusion else None
     fit = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, hidden=hidden)
     if fit is None:
         return refuse(f"fewer than {min_pixels} usable pixel measurements")
@@ -205,9 +207,16 @@ def self_hidden(depth0: np.ndarray, pix, K: np.ndarray, inv: np.ndarray, shape: 
 
     ``pix`` ``(v, u)``: the object's pixels in frame 0, with ``depth0`` (metres); ``inv``: ``T_t_from_first``
     per frame. Carried into frame t, a point is hidden where another of them lands within a pixel of it more
-    than ``margin`` (relative; the margin of the photometric fits' occluder test) nearer: a bowl's near rim
-    over its inside as the head moves. Its pixel is marked, so what lands there (the hidden point and the rim's
-    point hiding it) is left out of that frame. Frame 0 hides nothing.
+    than ``margin`` (relative; the margin of the photometric fits' occluder test) nearer: a bowl's near rim over
+    its inside as the head moves. Its pixel is marked, so what lands there (the hidden point and the rim's point
+    hiding it) is left out of that frame. Frame 0 hides nothing.
+
+    Where the depth is noisy, the points it reads far are the ones found behind their neighbours, and leaving
+    them out biases the factor high: :func:`object_scale` widens ``margin`` to three times the depth's
+    roughness. On six clips of the tenth held-out set at 5 % depth error the factor came out 0.3-0.5 % higher
+    than without the test at a margin of 5 %, and 0.05-0.22 % higher at 7.5 % (three times their roughness).
+    Not comparing points that were neighbours in frame 0 removed more of that bias, but also most of the
+    test's use: the rim slides over the inside just behind it, a pixel or two away in frame 0.
     """
     import cv2
 

@@ -216,14 +216,15 @@ def test_the_objects_scale_is_refused_where_its_halves_disagree():
     s, report = object_scale(images, K, poses, depth0, mask)
     assert s is None and "halves disagree" in report["reason"] and report["split_sd"] > 0.01, report
     rough, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=2 * report["split_sd"])
-    assert rough == blind  # a depth that bends the table by more: its error may differ over the object as much
+    assert rough == pytest.approx(blind, abs=1e-3)  # a depth that bends the table by more: its error may differ
+    # over the object as much (and the occlusion test's margin widens with it)
     unknown, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=np.inf)
     assert unknown == blind  # no support plane calibrated the depth: its error there is unknown, and larger
     s, report = object_scale(images, K, poses, exact[0].astype(np.float32), mask)
     assert s is not None and report["split_sd"] < 0.004, report  # one error over the whole object: the halves agree
 
 
-def test_where_the_object_hides_part_of_itself_in_a_lead_in_frame_its_pixels_are_left_out():
+def test_where_the_object_hides_part_of_itself_in_a_lead_in_frame_its_pixels_are_left_out(rng):
     """A near face (0.5 m) beside a far one (0.7 m); the head moves 3 cm sideways: the near face slides over the far."""
     from egotraj_builders.stages.object_scale import self_hidden
 
@@ -238,6 +239,9 @@ def test_where_the_object_hides_part_of_itself_in_a_lead_in_frame_its_pixels_are
     assert 40 <= len(u) <= 160 and u.min() >= 84 and u.max() <= 87 and set(v) == set(range(60, 100)), (u, v)
     flat = np.where(depth0 > 0, 0.5, 0).astype(np.float32)
     assert not self_hidden(flat, pix, K, inv, (H, W)).any()  # a surface facing the camera hides nothing of itself
+    noisy = (flat * (1 + rng.uniform(-0.03, 0.03, flat.shape))).astype(np.float32)  # up to 6 % between neighbours
+    assert self_hidden(noisy, pix, K, inv, (H, W)).any()  # at a 5 % margin the bumps hide one another ...
+    assert not self_hidden(noisy, pix, K, inv, (H, W), margin=0.09).any()  # ... at three times the noise, none
 
 
 def test_the_objects_scale_is_applied_on_it_and_fades_with_the_distance():
