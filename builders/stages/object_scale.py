@@ -213,7 +213,7 @@ def self_hidden(depth0: np.ndarray, pix, K: np.ndarray, inv: np.ndarray, shape: 
 
     Where the depth is noisy, the points it reads far are the ones found behind their neighbours, and leaving
     them out biases the factor high: :func:`object_scale` widens ``margin`` to three times the depth's
-    roughness. On six clips of the tenth held-out set at 5 % depth error the factor came out 0.3-0.5 % higher
+    roughness. On six clips of the tenth held-out set at 5 % depth error the factor came out 0.4-0.6 % higher
     than without the test at a margin of 5 %, and 0.05-0.22 % higher at 7.5 % (three times their roughness).
     Not comparing points that were neighbours in frame 0 removed more of that bias, but also most of the
     test's use: the rim slides over the inside just behind it, a pixel or two away in frame 0.
