@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from egotraj_builders.stages.photometric_plane import blurred_frames, photometric_normal_equations
 
-from egotraj_data.geometry import backproject_pixels
+from egotraj_data.geometry import backproject_pixels, project, transform_points
 
 
 def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +139,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     inv = np.linalg.inv(poses)  # camera t from first
     noisy = 3 * depth_roughness if np.isfinite(depth_roughness) else 0.0  # 3 robust sigmas of the depth's noise
     hidden = self_hidden(depth0, (vv, uu), K, inv, gray.shape[1:], margin=max(0.05, noisy)) if self_occlusion else None
-    fit = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, hidden=hidden)
+    pyramid = [tuple(dict(enumerate(a)) for a in blurred_frames(gray, sigma)) for sigma in blurs]  # blurred once for all fits
+    fit = _fit_scale(pyramid, K, inv, depth0, (vv, uu), iters, max_pixels, min_pixels, hidden=hidden)
     if fit is None:
         return refuse(f"fewer than {min_pixels} usable pixel measurements")
     s, rel_sd, n_px = fit
@@ -149,14 +150,14 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if rel_sd > max_rel_sd:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     if max_offset_change is not None:
-        moved = _fit_scale(gray, K, inv, depth0, (vv, uu), blurs, iters, max_pixels, min_pixels, offset=True,
+        moved = _fit_scale(pyramid, K, inv, depth0, (vv, uu), iters, max_pixels, min_pixels, offset=True,
                            hidden=hidden)
         report["offset_scale"] = float("nan") if moved is None else moved[0]
         if not abs(report["offset_scale"] / s - 1) <= max_offset_change:
             return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "
                           f"{max_offset_change} apart)")
     if split_halves:
-        report["split_sd"] = _split_sd(gray, K, inv, depth0, (vv, uu), (blurs, iters, max_pixels), min_pixels // 2,
+        report["split_sd"] = _split_sd(pyramid, K, inv, depth0, (vv, uu), (iters, max_pixels), min_pixels // 2,
                                        hidden)
         limit = max(max_rel_sd, depth_roughness) if np.isfinite(depth_roughness) else np.inf  # NaN: unknown
         if report["split_sd"] > limit:  # NaN: too small to split, not tested
@@ -165,10 +166,12 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     return s, report
 
 
-def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False,
+def _fit_scale(pyramid, K, inv, depth0, pix, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False,
                hidden: np.ndarray | None = None):
     """Gauss-Newton on ``s`` (and, with ``offset``, frame 0's 2D shift in pixels): ``(s, rel. sd, pixels)`` or None.
 
+    ``pyramid``: per blur level, coarse to fine, the blurred frames and their x / y derivatives
+    (:func:`~egotraj_builders.stages.photometric_plane.blurred_frames`) as ``(g, gx, gy)`` dicts by frame;
     ``inv``: ``T_t_from_first`` per frame; ``pix``: ``(v, u)`` of the measured pixels of frame 0; ``hidden``:
     (T, H, W) bool, pixels of each frame left out (:func:`self_hidden`).
     """
@@ -176,10 +179,9 @@ def _fit_scale(gray, K, inv, depth0, pix, blurs, iters: int, max_pixels: int, mi
     d = depth0[vv, uu].astype(float)
     rays = backproject_pixels(np.stack([uu, vv], 1).astype(float), np.ones(len(uu)), K)  # (N, 3), z = 1
     k = 3 if offset else 1
-    theta, frames = np.array([1.0, 0.0, 0.0]), list(range(1, len(gray)))
+    theta, frames = np.array([1.0, 0.0, 0.0]), list(range(1, len(inv)))
     A, wrss, used, n_px = np.zeros((k, k)), 0.0, 0, 0
-    for sigma in blurs:
-        g, gx, gy = (dict(enumerate(a)) for a in blurred_frames(gray, sigma))
+    for g, gx, gy in pyramid:
         keep = np.argsort(-np.hypot(gx[0][vv, uu], gy[0][vv, uu]), kind="stable")[:max_pixels]
         dk, rk, I0, n_px = d[keep], rays[keep], g[0][vv[keep], uu[keep]], len(keep)
         for _ in range(iters):
@@ -224,13 +226,11 @@ def self_hidden(depth0: np.ndarray, pix, K: np.ndarray, inv: np.ndarray, shape: 
     X0 = backproject_pixels(np.stack([uu, vv], 1).astype(float), depth0[vv, uu].astype(float), K)
     out = np.zeros((len(inv), *shape), bool)
     for t in range(1, len(inv)):
-        X = X0 @ inv[t][:3, :3].T + inv[t][:3, 3]
-        z = X[:, 2]
-        on = z > 0
-        u = np.rint(K[0, 0] * X[on, 0] / z[on] + K[0, 2]).astype(int)
-        v = np.rint(K[1, 1] * X[on, 1] / z[on] + K[1, 2]).astype(int)
-        inside = (u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
-        u, v, zt = u[inside], v[inside], z[on][inside].astype(np.float32)
+        X = transform_points(inv[t], X0)
+        uv = np.rint(project(X, K))  # NaN behind the camera
+        with np.errstate(invalid="ignore"):
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
+        u, v, zt = uv[inside, 0].astype(int), uv[inside, 1].astype(int), X[inside, 2].astype(np.float32)
         near = np.full(shape, np.inf, np.float32)
         np.minimum.at(near, (v, u), zt)
         near = cv2.erode(near, np.ones((3, 3), np.uint8))  # the nearest point within a pixel
@@ -239,13 +239,13 @@ def self_hidden(depth0: np.ndarray, pix, K: np.ndarray, inv: np.ndarray, shape: 
     return out
 
 
-def _split_sd(gray, K, inv, depth0, pix, fit_args: tuple, min_pixels: int, hidden: np.ndarray | None) -> float:
+def _split_sd(pyramid, K, inv, depth0, pix, fit_args: tuple, min_pixels: int, hidden: np.ndarray | None) -> float:
     """``s``'s relative standard error from the halves of the object's pixels (``pix``: ``(v, u)``), at the worse split.
 
     The pixels split at their median column, then row; ``|s_a - s_b| / (s_a + s_b)`` per split. A split with a
     half that cannot be fitted with ``min_pixels`` is left out (a frame's fit needs 100 pixels in view: an
-    object of fewer than about 200 is not split), NaN when both are. ``fit_args``: ``(blurs, iters,
-    max_pixels)`` and ``hidden`` as in :func:`_fit_scale`.
+    object of fewer than about 200 is not split), NaN when both are. ``pyramid``, ``fit_args`` (``(iters,
+    max_pixels)``) and ``hidden`` as in :func:`_fit_scale`.
     """
     vv, uu = pix
     spreads = []
@@ -253,7 +253,7 @@ def _split_sd(gray, K, inv, depth0, pix, fit_args: tuple, min_pixels: int, hidde
         first = coord < np.median(coord)
         if min(first.sum(), (~first).sum()) < min_pixels:
             continue
-        fits = [_fit_scale(gray, K, inv, depth0, (vv[h], uu[h]), *fit_args, min_pixels, hidden=hidden)
+        fits = [_fit_scale(pyramid, K, inv, depth0, (vv[h], uu[h]), *fit_args, min_pixels, hidden=hidden)
                 for h in (first, ~first)]
         if all(f is not None for f in fits):
             spreads.append(abs(fits[0][0] - fits[1][0]) / (fits[0][0] + fits[1][0]))
