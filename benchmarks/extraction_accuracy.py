@@ -27,7 +27,8 @@ instances are mapped into the reader's pixels for the oracle backends only. One 
 take; its truth comes from the sidecar (``Sidecar.trajectory``).
 
 Run: ``python benchmarks/extraction_accuracy.py --protocol heldout --clips 20 --levels 0 0.01 0.02 0.05
---jobs 2 --workdir /tmp/acc [--source egoexo4d]``; per-run results are cached in the workdir, keyed by the
+--jobs 2 --workdir /tmp/acc [--source egoexo4d]``, or ``--protocol tuning --set list`` for a named tuning seed
+list (``TUNING_SETS``: ``list``, ``spoons-knives``, ``flips``); per-run results are cached in the workdir, keyed by the
 seed, level, mode, preset and ``--override`` (not by the code: use a fresh workdir after a change), so a
 stopped run resumes.
 """
@@ -59,6 +60,16 @@ from tqdm import tqdm
 from egotraj_data import geometry as G
 
 FIRST_SEED = {"tuning": 0, "heldout": 1000}
+TUNING_SETS = {  # named tuning seed lists (clip layout) that benchmarks/README.md's tables refer to
+    # the tuning clip list: seeds 0-11, eight symmetric objects turned about their axis (stop 22), and the other
+    # 13 seeds below 150 whose clip holds a sphere (stop 28)
+    "list": [*range(12), 40, 55, 62, 78, 102, 107, 125, 133, 17, 18, 24, 44, 45, 50, 56, 68, 97, 114, 116, 121, 128],
+    # the 12 seeds below 600 whose clip turns a spoon or a knife (stop 29)
+    "spoons-knives": [42, 76, 111, 124, 153, 246, 261, 284, 92, 274, 342, 431],
+    # the 19 seeds below 400 whose clip flips an object, and 6 that shake a bottle, cup, flask, jar or mug (stop 36)
+    "flips": [26, 29, 38, 43, 53, 108, 113, 130, 151, 152, 161, 165, 202, 204, 292, 298, 341, 373, 384,
+              39, 126, 184, 201, 215, 241],
+}
 KEYS = ("ade_cm", "ade_obs_cm", "fde_cm", "first_cm", "gd_deg", "gd_obs_deg", "cam_rot_deg", "cam_trans_cm")
 
 
@@ -249,6 +260,8 @@ def main() -> None:
                     "MPS poses, timesync), read by the build's reader, one run per description")
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")
+    ap.add_argument("--set", choices=sorted(TUNING_SETS), default=None, help="a named tuning seed list instead "
+                    "(--protocol tuning): list (the tuning clip list, 33), spoons-knives (12), flips (25)")
     ap.add_argument("--override", type=json.loads, default={}, help='pipeline overrides, JSON: \'{"motion": '
                     '{"backend": "tracks", "params": {"consistency_px": 2}}}\'')
     ap.add_argument("--size", type=int, default=448)
@@ -262,7 +275,10 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix="egotraj-acc-"))
-    seeds = args.seeds or list(range(FIRST_SEED[args.protocol], FIRST_SEED[args.protocol] + args.clips))
+    if args.set and (args.seeds or args.protocol != "tuning"):
+        raise SystemExit("--set names tuning seeds: use it with --protocol tuning and without --seeds")
+    seeds = args.seeds or TUNING_SETS.get(args.set) or list(range(FIRST_SEED[args.protocol],
+                                                                  FIRST_SEED[args.protocol] + args.clips))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
     jobs = [(str(work), args.source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
