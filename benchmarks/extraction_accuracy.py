@@ -28,8 +28,8 @@ take; its truth comes from the sidecar (``Sidecar.trajectory``).
 
 Run: ``python benchmarks/extraction_accuracy.py --protocol heldout --clips 20 --levels 0 0.01 0.02 0.05
 --jobs 2 --workdir /tmp/acc [--source egoexo4d]``, or ``--protocol tuning --set list`` for a named tuning seed
-list (``TUNING_SETS``: ``list``, ``spoons-knives``, ``flips``); per-run results are cached in the workdir, keyed by the
-seed, level, mode, preset and ``--override`` (not by the code: use a fresh workdir after a change), so a
+list (``TUNING_SETS``: ``list``, ``spoons-knives``, ``flips``). Per-run results are cached in the workdir, keyed
+by the seed, level, mode, preset and ``--override`` (not by the code: use a fresh workdir after a change), so a
 stopped run resumes.
 """
 
@@ -261,7 +261,7 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")
     ap.add_argument("--set", choices=sorted(TUNING_SETS), default=None, help="a named tuning seed list instead "
-                    "(--protocol tuning): list (the tuning clip list, 33), spoons-knives (12), flips (25)")
+                    "(--protocol tuning): " + ", ".join(f"{k} ({len(v)} seeds)" for k, v in TUNING_SETS.items()))
     ap.add_argument("--override", type=json.loads, default={}, help='pipeline overrides, JSON: \'{"motion": '
                     '{"backend": "tracks", "params": {"consistency_px": 2}}}\'')
     ap.add_argument("--size", type=int, default=448)
@@ -277,8 +277,8 @@ def main() -> None:
     work = args.workdir or Path(tempfile.mkdtemp(prefix="egotraj-acc-"))
     if args.set and (args.seeds or args.protocol != "tuning"):
         raise SystemExit("--set names tuning seeds: use it with --protocol tuning and without --seeds")
-    seeds = args.seeds or TUNING_SETS.get(args.set) or list(range(FIRST_SEED[args.protocol],
-                                                                  FIRST_SEED[args.protocol] + args.clips))
+    first = FIRST_SEED[args.protocol]
+    seeds = args.seeds or (TUNING_SETS[args.set] if args.set else list(range(first, first + args.clips)))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
     jobs = [(str(work), args.source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
