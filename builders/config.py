@@ -52,6 +52,12 @@ class CurationConfig:
         min_reg_fitness: camera registration fitness at every step.
         drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
             cut off, so its cloud and centroid are partial).
+        max_pose_disagreement_deg: drop a clip where the refinement's pose (the shape) and the pixels' fit of
+            it disagree by more than this (degrees), median over the steps where both ran (the motion's
+            ``pose_disagreement_deg``; off a symmetric object's axis only, never for a sphere): its rotation is
+            then not pinned, as for a thin spoon or knife turned under a noisy depth. 2.8: tuning seeds at 2 %
+            depth error, where the kept clips more than 5° off all disagree by 2.83-3.57° and all but one of
+            those within 5° by at most 2.71°. None: no test.
     """
 
     min_seg_score: float = 0.3
@@ -62,6 +68,7 @@ class CurationConfig:
     min_points: int = 12
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
+    max_pose_disagreement_deg: float | None = 2.8
 
 
 @dataclass(frozen=True)

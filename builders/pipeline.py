@@ -210,7 +210,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask,
                                track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,
                                cfg=cfg.curate, refine_fitness=fit.support,
-                               plane_share=res.quality.get("plane_share"))
+                               plane_share=res.quality.get("plane_share"),
+                               pose_disagreement=res.quality.get("pose_disagreement_deg"))
     return res
 
 

@@ -63,7 +63,7 @@ def _why_not_pinned(t: int, refine_fitness, share, cfg) -> str:
 
 def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_kept: np.ndarray,
           n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None,
-          plane_share: np.ndarray | None = None) -> Drop | None:
+          plane_share: np.ndarray | None = None, pose_disagreement: np.ndarray | None = None) -> Drop | None:
     """The first failed check as a :class:`Drop`, or None if the clip is kept.
 
     ``cfg`` is a :class:`~egotraj_builders.config.CurationConfig`.
@@ -74,6 +74,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     then the object's surface itself pins the pose, as when a lid is opened or a bottle shaken faster
     than the 2D tracks can follow. Not where ``plane_share[t] >= cfg.max_plane_share`` (:func:`plane_share`):
     an object lying flat on the table (a spoon) has a surface that the table's points fit in many poses.
+    ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
+    not measured (``cfg.max_pose_disagreement_deg``).
     """
     if is_rigid is False:
         return Drop("rigidity", "the manipulated object is not rigid")
@@ -95,4 +97,14 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "
                               f"{float(reg_fitness[bad[0]]):.2f} < {cfg.min_reg_fitness})")
-    return None
+    return _disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg)
+
+
+def _disagreement_drop(disagreement, limit: float | None) -> Drop | None:
+    """A :class:`Drop` where the shape and the pixels disagree on the pose by more than ``limit`` (median)."""
+    d = np.asarray([] if disagreement is None else disagreement, float)
+    d = d[np.isfinite(d)]
+    if limit is None or not d.size or np.median(d) <= limit:
+        return None
+    return Drop("motion", f"the refinement (the shape) and the pixels disagree on the pose by {np.median(d):.2f} "
+                          f"deg (median over {d.size} steps; > {limit}): the rotation is not pinned")

@@ -17,17 +17,17 @@ from typing import Literal
 
 import numpy as np
 from egotraj_builders.stages.clouds import facing_normals, make_cloud
-from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.refinement import refine_step
 from egotraj_builders.stages.rotation import joint_step, pnp_step, robust_kabsch
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.track import Tracks, lift_tracks
 from egotraj_builders.stages.twist import (
+    blurred_greys,
     depth_residual,
-    grey_levels,
     keep_twist,
     photometric_cost,
     pose_by_photometry,
+    pose_disagreement_deg,
     reprojection_px,
     revolved_surface,
     twist_by_photometry,
@@ -91,12 +91,7 @@ class _Look:
     frames: dict = field(default_factory=dict)  # frame index -> blurred grey frame and its gradients
     turned: list = field(default_factory=list)  # the steps where a turn about the axis was fitted ...
     refused: list = field(default_factory=list)  # ... and those of them where the depth refused it
-
-
-def _grey_frames(clip, look: _Look, frames: set[int]) -> dict:
-    """Blurred grey frames (with their x / y derivatives) of ``frames``, reusing those ``look`` keeps."""
-    return {k: look.frames[k] if k in look.frames else blurred_frames(grey_levels(clip.rgb[k])[None], 1.0)
-            for k in frames}
+    disagree: dict = field(default_factory=dict)  # step -> the pixels' pose against the refinement's (degrees)
 
 
 class TrackedMotion:
@@ -207,7 +202,9 @@ class TrackedMotion:
         none ran), ``refined`` (1 where the refinement was accepted and sets M(t); step 0 is the identity),
         ``reproj_px`` (median reprojection error of the tracked points under M(t), NaN without tracks),
         ``inconsistent`` (1 where the consistency test refused the refinement), ``turn_fitted`` (1 where the
-        pixels' turn about a symmetry axis was fitted) and ``turn_refused`` (1 where the depth refused it).
+        pixels' turn about a symmetry axis was fitted), ``turn_refused`` (1 where the depth refused it) and
+        ``pose_disagreement_deg`` (:func:`pose_disagreement_deg` of the refinement's pose and the pixels' whole
+        fit; NaN where none ran: a sphere, a step not refined, the fits off).
         """
         T = len(xyz)
         M = np.tile(np.eye(4), (T, 1, 1))
@@ -233,10 +230,12 @@ class TrackedMotion:
                 refined[t] = 1.0
                 M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look, source, target)
             reproj[t] = err(M[t])  # of the motion as kept
-        turns = np.zeros((2, T))
+        turns, disagree = np.zeros((2, T)), np.full(T, np.nan)
         turns[0, look.turned], turns[1, look.refused] = 1.0, 1.0
+        disagree[list(look.disagree)] = list(look.disagree.values())
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
-                   "inconsistent": refused, "turn_fitted": turns[0], "turn_refused": turns[1]}
+                   "inconsistent": refused, "turn_fitted": turns[0], "turn_refused": turns[1],
+                   "pose_disagreement_deg": disagree}
 
     def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
                sel: np.ndarray, t: int, look: _Look, source=None, target: np.ndarray | None = None) -> np.ndarray:
@@ -287,7 +286,7 @@ class TrackedMotion:
         for an object that is not symmetric (:meth:`_photometric_polish`; ``M`` where that is off).
         """
         key, M_key = look.key if self.twist_key_deg and look.key else (t - 1, M_prev)
-        grey = _grey_frames(clip, look, {key, t - 1, t})
+        grey = blurred_greys(clip.rgb, look.frames, {key, t - 1, t})
         out = twist_by_photometry(M, M_key, look.surface, (grey[key][0][0], grey[t][0][0]), clip.K,
                                   (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]))
         choices = [out]
@@ -297,6 +296,7 @@ class TrackedMotion:
                 refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
             args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
             whole = pose_by_photometry([out, init], *args, range_from=M)
+            look.disagree[t] = pose_disagreement_deg(M, whole, x.symmetry)
             tw = keep_twist(M, whole, x.symmetry)  # the fit's turn about the axis; the rest as the refinement has it
             choices = [whole, tw] if self.twist_polish == "pose" else [tw]
             if self.twist_polish == "auto" and photometric_cost(tw, *args) > 4.0 * photometric_cost(whole, *args):
@@ -337,7 +337,7 @@ class TrackedMotion:
             look.source = facing_normals(source, x.poses[0][:3, 3])
         if not len(look.source[0]) or not np.any(look.source[1]):
             return M
-        grey = _grey_frames(clip, look, {0, t - 1, t})
+        grey = blurred_greys(clip.rgb, look.frames, {0, t - 1, t})
         look.frames = {k: v for k, v in grey.items() if k in (0, t)}
         refs = [(np.eye(4), grey[0][0][0], x.poses[0], x.depth[0])]
         if t > 1:
@@ -345,6 +345,7 @@ class TrackedMotion:
         args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
         if centre is None:
             whole = pose_by_photometry([M, init], *args, range_from=M)
+            look.disagree[t] = pose_disagreement_deg(M, whole, x.symmetry)
         else:  # a sphere: the centre where the refinement puts it, the rotation from the pixels
             c_t = transform_points(M, centre[None])[0]
             whole = pose_by_photometry([M, se3(init[:3, :3], c_t - init[:3, :3] @ centre)], *args, about=centre)

@@ -13,6 +13,7 @@ Frames: first-frame camera coordinates (OpenCV axes, metres); poses ``T_first_fr
 from __future__ import annotations
 
 import numpy as np
+from egotraj_builders.stages.photometric_plane import blurred_frames
 from egotraj_builders.stages.symmetry import perpendicular_basis
 
 from egotraj_data import geometry
@@ -115,6 +116,11 @@ def grey_frame(rgb: np.ndarray, sigma: float = 1.0) -> np.ndarray:
     import cv2
 
     return cv2.GaussianBlur(grey_levels(rgb), (0, 0), sigma)
+
+
+def blurred_greys(rgb: np.ndarray, cache: dict, frames: set[int]) -> dict:
+    """Frame index -> blurred grey frame and its x / y derivatives for ``frames`` of ``rgb``, reusing ``cache``'s."""
+    return {k: cache[k] if k in cache else blurred_frames(grey_levels(rgb[k])[None], 1.0) for k in frames}
 
 
 def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -369,6 +375,20 @@ def depth_residual(M: np.ndarray, points: np.ndarray, normals: np.ndarray, targe
         return float("inf")
     d = np.minimum(target.query(Y[seen], k=1, distance_upper_bound=max_dist)[0], max_dist)
     return float(np.sqrt(np.mean(d * d)))
+
+
+def pose_disagreement_deg(A: np.ndarray, B: np.ndarray, symmetry=None) -> float:
+    """How far apart two motions turn the object (degrees): here the refinement's (the shape) and the pixels' fit.
+
+    The geodesic angle between their rotations; for a surface of revolution (``symmetry.quality`` is
+    ``axis_symmetric``) the angle between where each turns its axis, since its shape cannot show the turn about
+    it. Two largely independent measures of one pose that disagree by ``d`` put at least one of them ``d / 2``
+    off: curation reads this per step (``CurationConfig.max_pose_disagreement_deg``).
+    """
+    if getattr(symmetry, "quality", "ok") == "axis_symmetric":
+        a = np.asarray(symmetry.axis, float) / np.linalg.norm(symmetry.axis)
+        return float(np.degrees(np.arccos(np.clip((A[:3, :3] @ a) @ (B[:3, :3] @ a), -1.0, 1.0))))
+    return float(np.degrees(geometry.geodesic_angle(A[:3, :3], B[:3, :3])))
 
 
 def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K: np.ndarray, pose: np.ndarray,

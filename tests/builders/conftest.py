@@ -10,12 +10,15 @@ import pytest
 SMALL = dict(width=128, height=128, actions=2, spacing_s=4.5, supersample=1)
 #: the build every test compares against: the synthetic HOT3D clip moves its object less than the paper's 10 cm
 READERS = {"hot3d": {"min_displacement_m": 0.0}, "egoexo4d": {"pinhole_focal": 900.0}}
+#: at 128² the shape-pixels test rightly drops the one validation clip (a container 72° off, not marked symmetric),
+#: which would leave that split empty; these builds test the machinery (``test_curate.py`` tests the rule)
+OVERRIDES = {"curate": {"max_pose_disagreement_deg": None}}
 
 
 def build_config(**kw):
     from egotraj_builders.build import BuildConfig
 
-    return BuildConfig(**{"shard_maxcount": 2, "readers": READERS, "plots": False, **kw})
+    return BuildConfig(**{"shard_maxcount": 2, "readers": READERS, "plots": False, "overrides": OVERRIDES, **kw})
 
 
 def release_copy(raw, layout: str, tmp_path_factory):

@@ -75,3 +75,13 @@ def test_a_refinement_does_not_pin_a_step_where_the_object_lies_on_the_table():
     assert check(**common(track_kept=np.ones(4), refine_fitness=tight, plane_share=share)) is None  # tracked
     assert check(**common(track_kept=kept, refine_fitness=tight, plane_share=share,
                           cfg=CurationConfig(max_plane_share=None))) is None
+
+
+def test_a_clip_whose_shape_and_pixels_disagree_on_the_pose_is_dropped():
+    nan = float("nan")
+    drop = check(**common(pose_disagreement=np.array([nan, 3.5, 3.0, 1.0])))  # median of the measured: 3.0
+    assert drop.stage == "motion" and "3.00 deg (median over 3 steps; > 2.8)" in drop.reason
+    assert check(**common(pose_disagreement=np.array([nan, 1.0, 2.0, 3.5]))) is None
+    assert check(**common(pose_disagreement=np.full(4, nan))) is None  # never measured (a sphere)
+    off = CurationConfig(max_pose_disagreement_deg=None)
+    assert check(**common(pose_disagreement=np.full(4, 9.0), cfg=off)) is None

@@ -139,10 +139,12 @@ def test_a_pose_the_pixels_contradict_is_replaced_by_their_fit(start_err_deg):
     p1, v1 = backproject_depth(np.nan_to_num(f1[1]), K)
     target = p1[v1 & f1[2]]
     clip = SimpleNamespace(K=K, rgb=np.stack([f0[0], f1[0]]))
-    x = SimpleNamespace(poses=np.tile(np.eye(4), (2, 1, 1)), depth=np.stack([f0[1], f1[1]]))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (2, 1, 1)), depth=np.stack([f0[1], f1[1]]), symmetry=None)
     wrong = _turn(start_err_deg, centre) @ truth  # what noisy depth can leave the refinement with
-    out = TrackedMotion()._photometric_polish(clip, x, wrong, wrong, np.eye(4), 1, _Look(), source, target)
+    look = _Look()
+    out = TrackedMotion()._photometric_polish(clip, x, wrong, wrong, np.eye(4), 1, look, source, target)
     err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    assert abs(look.disagree[1] - start_err_deg) < 0.5, look.disagree  # what curation reads: how far apart they are
     if start_err_deg:
         assert err < 0.5, err
     else:
@@ -157,7 +159,8 @@ def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypat
     monkeypatch.setattr(motion, "twist_by_photometry", lambda *a, **k: turned)
     monkeypatch.setattr(motion, "pose_by_photometry", lambda starts, *a, **k: turned)
     monkeypatch.setattr(motion, "photometric_cost", lambda P, *a, **k: 1.0)
-    monkeypatch.setattr(motion, "blurred_frames", lambda *a, **k: ((np.zeros((1, 4, 4)),) * 3,))
+    monkeypatch.setattr(motion, "blurred_greys", lambda rgb, cache, frames: {k: ((np.zeros((1, 4, 4)),) * 3,)
+                                                                             for k in frames})
     # the depth: the refinement's pose fits; the turn moves the points 2 (refused) or 1.2 (kept) times as far
     monkeypatch.setattr(motion, "depth_residual", lambda P, **k: 1.0 if P is M else (2.0 if refused else 1.2))
     m = TrackedMotion()

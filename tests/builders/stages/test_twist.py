@@ -144,3 +144,15 @@ def test_depth_residual_sees_a_turn_only_where_the_shape_shows_it(sides):
         assert turned < 1.1 * base, (base, turned)  # a turn about a true axis: the depth cannot tell
     else:
         assert turned > 1.35 * base, (base, turned)  # TrackedMotion's twist_depth_ratio refuses it
+
+
+def test_pose_disagreement_leaves_out_the_turn_about_a_symmetry_axis():
+    from egotraj_builders.stages.twist import pose_disagreement_deg
+
+    about_y = Rotation.from_euler("y", 30, degrees=True).as_matrix()
+    tilt_x = Rotation.from_euler("x", 4, degrees=True).as_matrix()
+    A, B = se3(np.eye(3), np.zeros(3)), se3(tilt_x @ about_y, np.zeros(3))
+    assert pose_disagreement_deg(A, B) == pytest.approx(np.degrees(Rotation.from_matrix(B[:3, :3]).magnitude()))
+    can = Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.0)
+    assert pose_disagreement_deg(A, B, can) == pytest.approx(4.0)  # only where the axis points
+    assert pose_disagreement_deg(A, se3(about_y, np.zeros(3)), can) == pytest.approx(0.0, abs=1e-6)
