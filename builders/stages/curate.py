@@ -104,7 +104,10 @@ def _disagreement_drop(disagreement, limit: float | None) -> Drop | None:
     """A :class:`Drop` where the shape and the pixels disagree on the pose by more than ``limit`` (median)."""
     d = np.asarray([] if disagreement is None else disagreement, float)
     d = d[np.isfinite(d)]
-    if limit is None or not d.size or np.median(d) <= limit:
+    if limit is None or not d.size:
         return None
-    return Drop("motion", f"the refinement (the shape) and the pixels disagree on the pose by {np.median(d):.2f} "
+    median = float(np.median(d))
+    if median <= limit:
+        return None
+    return Drop("motion", f"the refinement (the shape) and the pixels disagree on the pose by {median:.2f} "
                           f"deg (median over {d.size} steps; > {limit}): the rotation is not pinned")
