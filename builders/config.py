@@ -57,7 +57,9 @@ class CurationConfig:
             ``pose_disagreement_deg``; off a symmetric object's axis only, never for a sphere): its rotation is
             then not pinned, as for a thin spoon or knife turned under a noisy depth. 2.8: tuning seeds at 2 %
             depth error, where the kept clips more than 5° off all disagree by 2.83-3.57° and all but one of
-            those within 5° by at most 2.71°. None: no test.
+            those within 5° by at most 2.71°. The pixels' fit is read unbounded (how far they would move the
+            pose, also where that is more than the fit may correct), and a step where they show nothing counts
+            as unmeasured, not as agreement. None: no test.
     """
 
     min_seg_score: float = 0.3

@@ -17,12 +17,12 @@ from typing import Literal
 
 import numpy as np
 from egotraj_builders.stages.clouds import facing_normals, make_cloud
+from egotraj_builders.stages.photometric_plane import blurred_greys
 from egotraj_builders.stages.refinement import refine_step
-from egotraj_builders.stages.rotation import joint_step, pnp_step, robust_kabsch
+from egotraj_builders.stages.rotation import robust_kabsch, step_start
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.track import Tracks, lift_tracks
 from egotraj_builders.stages.twist import (
-    blurred_greys,
     depth_residual,
     keep_twist,
     photometric_cost,
@@ -204,7 +204,7 @@ class TrackedMotion:
         ``inconsistent`` (1 where the consistency test refused the refinement), ``turn_fitted`` (1 where the
         pixels' turn about a symmetry axis was fitted), ``turn_refused`` (1 where the depth refused it) and
         ``pose_disagreement_deg`` (:func:`pose_disagreement_deg` of the refinement's pose and the pixels' whole
-        fit; NaN where none ran: a sphere, a step not refined, the fits off).
+        fit unbounded, a flat lid's too; NaN where none ran: a sphere, a step not refined, the fits off, no pixel).
         """
         T = len(xyz)
         M = np.tile(np.eye(4), (T, 1, 1))
@@ -213,7 +213,8 @@ class TrackedMotion:
         reproj, refused = np.full(T, np.nan), np.zeros(T)
         reproj[0], look = 0.0, _Look()
         for t in range(1, T):
-            init = self._initial(clip, x, xyz, ok, M[t - 1], t)
+            init = step_start(xyz, ok, x.tracks, M[t - 1], t, clip.K, x.poses[t], x.depth[t], self.motion_init,
+                              self.depth_rel_sigma)
             if not self.refine:
                 keep = ok[0] & ok[t]
                 tracked = self.motion_init == "kabsch" and keep.sum() >= 3
@@ -259,6 +260,8 @@ class TrackedMotion:
             if len(look.surface[0]):
                 return self._photometric_twist(clip, x, M, init, M_prev, t, look, target)
         out = twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
+        if look.source is not None and self.pose_polish_ratio is not None:  # a flat lid: the pixels' pose, only
+            self._pixels_pose(clip, x, M, init, M_prev, t, look, source)  # to be compared with the shape's (curation)
         return out if look.source is None else self._depth_checked(out, M, look, target, x.poses[t], t)
 
     def _depth_checked(self, turned: np.ndarray, M: np.ndarray, look: _Look, target, pose_t, t: int) -> np.ndarray:
@@ -295,8 +298,8 @@ class TrackedMotion:
             if key != t - 1:
                 refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
             args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
-            whole = pose_by_photometry([out, init], *args, range_from=M)
-            look.disagree[t] = pose_disagreement_deg(M, whole, x.symmetry)
+            whole, free = pose_by_photometry([out, init], *args, range_from=M, unbounded=True)
+            look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)
             tw = keep_twist(M, whole, x.symmetry)  # the fit's turn about the axis; the rest as the refinement has it
             choices = [whole, tw] if self.twist_polish == "pose" else [tw]
             if self.twist_polish == "auto" and photometric_cost(tw, *args) > 4.0 * photometric_cost(whole, *args):
@@ -333,10 +336,25 @@ class TrackedMotion:
         where ``M`` costs ``pose_polish_ratio`` times as much in the pixels, and the depth does not
         contradict the fit (``twist_depth_ratio``; ``geo``: :meth:`_depth_distance` where the caller has it).
         """
+        fit = self._pixels_pose(clip, x, M, init, M_prev, t, look, source, centre)
+        if fit is None or photometric_cost(M, *fit[1]) <= self.pose_polish_ratio * photometric_cost(fit[0], *fit[1]):
+            return M
+        if self.twist_depth_ratio is not None:
+            geo = geo or self._depth_distance(look, target, x.poses[t])
+            if geo(fit[0]) > self.twist_depth_ratio * geo(M):
+                return M
+        return fit[0]
+
+    def _pixels_pose(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, t: int,
+                     look: _Look, source, centre: np.ndarray | None = None) -> tuple[np.ndarray, tuple] | None:
+        """:meth:`_photometric_polish`'s fit: ``(the pixels' pose, its problem)``; None where no point faces the camera.
+
+        Records the fit's disagreement with the refinement's ``M`` in ``look`` (not for a sphere).
+        """
         if look.source is None:
             look.source = facing_normals(source, x.poses[0][:3, 3])
         if not len(look.source[0]) or not np.any(look.source[1]):
-            return M
+            return None
         grey = blurred_greys(clip.rgb, look.frames, {0, t - 1, t})
         look.frames = {k: v for k, v in grey.items() if k in (0, t)}
         refs = [(np.eye(4), grey[0][0][0], x.poses[0], x.depth[0])]
@@ -344,35 +362,17 @@ class TrackedMotion:
             refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
         args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
         if centre is None:
-            whole = pose_by_photometry([M, init], *args, range_from=M)
-            look.disagree[t] = pose_disagreement_deg(M, whole, x.symmetry)
+            whole, free = pose_by_photometry([M, init], *args, range_from=M, unbounded=True)
+            look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)
         else:  # a sphere: the centre where the refinement puts it, the rotation from the pixels
             c_t = transform_points(M, centre[None])[0]
             whole = pose_by_photometry([M, se3(init[:3, :3], c_t - init[:3, :3] @ centre)], *args, about=centre)
-        if photometric_cost(M, *args) <= self.pose_polish_ratio * photometric_cost(whole, *args):
-            return M
-        if self.twist_depth_ratio is not None:
-            geo = geo or self._depth_distance(look, target, x.poses[t])
-            if geo(whole) > self.twist_depth_ratio * geo(M):
-                return M
-        return whole
+        return whole, args
 
     def _depth_distance(self, look: _Look, target: np.ndarray, pose_t: np.ndarray):
         """:func:`depth_residual` of a motion, against frame t's points ``target`` seen from ``pose_t``."""
         return partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
                        pose=pose_t, max_dist=self.refine_max_dist)
-
-    def _initial(self, clip, x: MotionInputs, xyz, ok, previous: np.ndarray, t: int) -> np.ndarray:
-        """Step t's start: the tracks' increment t-1 -> t applied to the previous motion, then PnP / joint."""
-        both = ok[t] & ok[t - 1]
-        init = robust_kabsch(xyz[t - 1, both], xyz[t, both])[0] @ previous if both.sum() >= 3 else previous
-        uv, vis = x.tracks.uv, x.tracks.visible
-        if self.motion_init == "pnp":
-            init = pnp_step(xyz[0], uv[t], ok[0] & vis[t], clip.K, x.poses[t], init)
-        elif self.motion_init == "joint":
-            init = joint_step(xyz[0], uv[t], x.depth[t], ok[0] & vis[t], clip.K, x.poses[t], init,
-                              self.depth_rel_sigma)
-        return init
 
     def _refine(self, clip, x: MotionInputs, source, init: np.ndarray,
                 t: int) -> tuple[np.ndarray, float, float, np.ndarray]:

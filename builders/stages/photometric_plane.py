@@ -3,7 +3,9 @@
 Used by :func:`egotraj_builders.stages.support_plane.calibrate_to_plane` with ``scale="photometric"``: the
 depth's own plane has the depth's scale error, but a plane static in first-frame coordinates, seen from
 metric camera poses that translate, warps frame 0's table pixels onto frame t's by an amount that depends on
-its true distance. Gauss-Newton on ``m = n / d`` recovers that distance.
+its true distance. Gauss-Newton on ``m = n / d`` recovers that distance. The grey-level helpers
+(:func:`grey_levels`, :func:`blurred_greys`, :func:`sample_grey`) serve the other photometric fits too
+(:mod:`~egotraj_builders.stages.twist`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,40 @@ def blurred_frames(gray: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarr
     gx = np.stack([cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8 for f in g])
     gy = np.stack([cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8 for f in g])
     return g, gx, gy
+
+
+def grey_levels(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) float32 grey levels of an RGB frame."""
+    import cv2
+
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+
+
+def grey_frame(rgb: np.ndarray, sigma: float = 1.0) -> np.ndarray:
+    """(H, W) float32 grey levels of an RGB frame, Gaussian-blurred by ``sigma`` pixels."""
+    import cv2
+
+    return cv2.GaussianBlur(grey_levels(rgb), (0, 0), sigma)
+
+
+def blurred_greys(rgb: np.ndarray, cache: dict, frames: set[int]) -> dict:
+    """Frame index -> blurred grey frame and its x / y derivatives for ``frames`` of ``rgb``, reusing ``cache``'s."""
+    return {k: cache[k] if k in cache else blurred_frames(grey_levels(rgb[k])[None], 1.0) for k in frames}
+
+
+def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear grey levels at pixels ``uv`` (N, 2); NaN outside the image."""
+    import cv2
+
+    H, W = grey.shape
+    uv = np.asarray(uv, np.float32)
+    n, cols = len(uv), 1024  # remap's maps are images: fewer than 32767 rows
+    pad = np.full((-n % cols, 2), -1.0, np.float32)
+    maps = np.concatenate([uv, pad]).reshape(-1, cols, 2)
+    out = cv2.remap(grey, np.ascontiguousarray(maps[..., 0]), np.ascontiguousarray(maps[..., 1]), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).ravel()[:n]
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
+    return np.where(inside, out, np.nan)
 
 
 def _table_pixels(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, float], moving0: np.ndarray,

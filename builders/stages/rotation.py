@@ -149,3 +149,21 @@ def joint_step(X0, uv, depth_t, sel, K, pose_t, init, rel_sigma: float, px_sigma
 
     sol = least_squares(resid, np.zeros(6), loss="soft_l1", f_scale=2.0, max_nfev=50)
     return pose_t @ pose(sol.x)
+
+
+def step_start(xyz: np.ndarray, ok: np.ndarray, tracks, previous: np.ndarray, t: int, K: np.ndarray,
+               pose_t: np.ndarray, depth_t: np.ndarray, how: str = "kabsch", rel_sigma: float = 0.02) -> np.ndarray:
+    """Step t's start: the tracks' 3D increment t-1 -> t applied to the ``previous`` motion, then PnP / joint.
+
+    ``xyz`` (T, N, 3) tracked points in first-frame coordinates (metres), ``ok`` (T, N) where they have depth,
+    ``tracks`` the 2D tracks (``uv``, ``visible``); ``how``: ``kabsch`` (the increment only), ``pnp`` or
+    ``joint`` (:func:`pnp_step`, :func:`joint_step` from that start, ``rel_sigma`` the relative depth error).
+    """
+    both = ok[t] & ok[t - 1]
+    init = robust_kabsch(xyz[t - 1, both], xyz[t, both])[0] @ previous if both.sum() >= 3 else previous
+    sel = ok[0] & tracks.visible[t]
+    if how == "pnp":
+        init = pnp_step(xyz[0], tracks.uv[t], sel, K, pose_t, init)
+    elif how == "joint":
+        init = joint_step(xyz[0], tracks.uv[t], depth_t, sel, K, pose_t, init, rel_sigma)
+    return init

@@ -13,7 +13,7 @@ Frames: first-frame camera coordinates (OpenCV axes, metres); poses ``T_first_fr
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.stages.photometric_plane import blurred_frames
+from egotraj_builders.stages.photometric_plane import sample_grey
 from egotraj_builders.stages.symmetry import perpendicular_basis
 
 from egotraj_data import geometry
@@ -104,40 +104,6 @@ def twist_by_reprojection(M: np.ndarray, X0: np.ndarray, uv: np.ndarray, sel: np
     return M
 
 
-def grey_levels(rgb: np.ndarray) -> np.ndarray:
-    """(H, W) float32 grey levels of an RGB frame."""
-    import cv2
-
-    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-
-
-def grey_frame(rgb: np.ndarray, sigma: float = 1.0) -> np.ndarray:
-    """(H, W) float32 grey levels of an RGB frame, Gaussian-blurred by ``sigma`` pixels."""
-    import cv2
-
-    return cv2.GaussianBlur(grey_levels(rgb), (0, 0), sigma)
-
-
-def blurred_greys(rgb: np.ndarray, cache: dict, frames: set[int]) -> dict:
-    """Frame index -> blurred grey frame and its x / y derivatives for ``frames`` of ``rgb``, reusing ``cache``'s."""
-    return {k: cache[k] if k in cache else blurred_frames(grey_levels(rgb[k])[None], 1.0) for k in frames}
-
-
-def sample_grey(grey: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear grey levels at pixels ``uv`` (N, 2); NaN outside the image."""
-    import cv2
-
-    H, W = grey.shape
-    uv = np.asarray(uv, np.float32)
-    n, cols = len(uv), 1024  # remap's maps are images: fewer than 32767 rows
-    pad = np.full((-n % cols, 2), -1.0, np.float32)
-    maps = np.concatenate([uv, pad]).reshape(-1, cols, 2)
-    out = cv2.remap(grey, np.ascontiguousarray(maps[..., 0]), np.ascontiguousarray(maps[..., 1]), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan).ravel()[:n]
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] <= W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= H - 1)
-    return np.where(inside, out, np.nan)
-
-
 def revolved_surface(points: np.ndarray, symmetry, *, bin_m: float = 0.004, step_deg: float = 3.0,
                      min_bin: int = 5, min_bins: int = 5, max_misfit: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """The whole surface of revolution that the first frame's visible side of ``points`` (N, 3) belongs to.
@@ -226,7 +192,7 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
 
     ``surface``: the object's whole surface of revolution and its normals (:func:`revolved_surface`);
     ``M_prev`` the motion kept at t-1; ``grey``, ``poses`` (``T_first_from_t``) and ``depth`` (metres,
-    optional): frames t-1 and t (:func:`grey_frame`). The surface is moved by ``M_prev`` and read in frame
+    optional): frames t-1 and t (:func:`~egotraj_builders.stages.photometric_plane.grey_frame`). The surface is moved by ``M_prev`` and read in frame
     t-1, then moved by ``M`` turned by each angle and read in frame t, where it is seen (:func:`_seen`:
     facing the camera by ``min_cos``, and not behind what the depth shows by more than ``occlusion``);
     the cost is 1 - the zero-mean normalised cross-correlation of the points seen in both (a change of
@@ -264,7 +230,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
                        K: np.ndarray, pose: np.ndarray, depth: np.ndarray | None = None, *, min_cos: float = 0.3,
                        occlusion: float = 0.03, iters: int = 8, min_points: int = 50, max_deg: float = 10.0,
                        max_m: float = 0.02, range_from: np.ndarray | None = None,
-                       about: np.ndarray | None = None) -> np.ndarray:
+                       about: np.ndarray | None = None, unbounded: bool = False):
     """The motion at t, polished in all six degrees of freedom so that frame t shows the surface as the references do.
 
     ``starts``: candidate motions (4, 4); the one whose pixels match best is polished (the refinement against
@@ -286,14 +252,18 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
 
     ``about``: a point (first-frame coordinates, a sphere's centre) that stays where the best start puts it: the
     fit is a rotation about it, three degrees of freedom (``range_from`` is then ignored: the point fixes the range).
+
+    ``unbounded``: return ``(motion, fit)``, ``fit`` the same without the ``max_deg`` / ``max_m`` bound (how far
+    the pixels would move the start, where they ask for more than the bound allows), None where fewer than
+    ``min_points`` points are usable at every start (the pixels show nothing of the pose).
     """
     from scipy.spatial.transform import Rotation
 
     tried = [(S, _photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points))
              for S in starts]
     best, (problem, cost0, c, (A, b, used)) = min(tried, key=lambda sp: sp[1][1])
-    if problem is None:
-        return best
+    if problem is None or not np.isfinite(cost0):
+        return (best, None) if unbounded else best
     D, cost = np.eye(4), cost0
     J = np.eye(6)  # the step (v, w) as a function of the free parameters
     if about is not None:  # a turn w about the pivot moves Y by w x (Y - c) + w x (c - pivot): v = -[c - pivot]_x w
@@ -301,7 +271,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
         J = np.vstack([-np.cross(c - pivot, np.eye(3)).T, np.eye(3)])  # column j: -(c - pivot) x e_j
     for _ in range(iters):
         if used < min_points:
-            return best
+            break
         A_, b_ = J.T @ A @ J, J.T @ b
         step = J @ -np.linalg.solve(A_ + 1e-6 * np.trace(A_) * np.eye(len(b_)), b_)
         R = Rotation.from_rotvec(step[3:]).as_matrix()
@@ -311,15 +281,14 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
             break
     angle = np.degrees(Rotation.from_matrix(D[:3, :3]).magnitude())
     moved = np.linalg.norm(D[:3, :3] @ c + D[:3, 3] - c)
-    if used < min_points or angle > max_deg or moved > max_m or not cost < cost0:
-        return best
-    out = D @ best
-    if range_from is not None and about is None:  # the distance from camera t as ``range_from`` has it; bearing fitted
-        centre = surface[0].mean(0)
-        p, q = transform_points(out, centre[None])[0], transform_points(range_from, centre[None])[0]
+    fit = best if used < min_points or not cost < cost0 else D @ best
+    if fit is not best and range_from is not None and about is None:  # the distance from camera t as ``range_from``
+        centre = surface[0].mean(0)  # has it; the bearing fitted
+        p, q = transform_points(fit, centre[None])[0], transform_points(range_from, centre[None])[0]
         ray = (p - pose[:3, 3]) / np.linalg.norm(p - pose[:3, 3])
-        out[:3, 3] += ray * float(ray @ (q - p))
-    return out
+        fit[:3, 3] += ray * float(ray @ (q - p))
+    out = best if angle > max_deg or moved > max_m else fit
+    return (out, fit) if unbounded else out
 
 
 def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points):
@@ -377,14 +346,17 @@ def depth_residual(M: np.ndarray, points: np.ndarray, normals: np.ndarray, targe
     return float(np.sqrt(np.mean(d * d)))
 
 
-def pose_disagreement_deg(A: np.ndarray, B: np.ndarray, symmetry=None) -> float:
+def pose_disagreement_deg(A: np.ndarray, B: np.ndarray | None, symmetry=None) -> float:
     """How far apart two motions turn the object (degrees): here the refinement's (the shape) and the pixels' fit.
 
     The geodesic angle between their rotations; for a surface of revolution (``symmetry.quality`` is
     ``axis_symmetric``) the angle between where each turns its axis, since its shape cannot show the turn about
     it. Two largely independent measures of one pose that disagree by ``d`` put at least one of them ``d / 2``
-    off: curation reads this per step (``CurationConfig.max_pose_disagreement_deg``).
+    off: curation reads this per step (``CurationConfig.max_pose_disagreement_deg``). NaN where ``B`` is None (the
+    pixels showed nothing: :func:`pose_by_photometry`'s ``unbounded`` fit).
     """
+    if B is None:
+        return float("nan")
     if getattr(symmetry, "quality", "ok") == "axis_symmetric":
         a = np.asarray(symmetry.axis, float) / np.linalg.norm(symmetry.axis)
         return float(np.degrees(np.arccos(np.clip((A[:3, :3] @ a) @ (B[:3, :3] @ a), -1.0, 1.0))))

@@ -151,13 +151,45 @@ def test_a_pose_the_pixels_contradict_is_replaced_by_their_fit(start_err_deg):
         np.testing.assert_array_equal(out, wrong)  # the pixels agree with it: left alone
 
 
+def test_a_flat_symmetric_object_records_how_far_the_pixels_put_its_axis(monkeypatch):
+    """A lid's turn about its axis comes from the tracks; the pixels' fit of its pose is only compared (curation)."""
+    import egotraj_builders.stages.motion as motion
+    from egotraj_builders.stages.clouds import make_cloud
+    from egotraj_builders.stages.symmetry import Symmetry
+
+    from egotraj_data.geometry import backproject_depth
+
+    centre = np.array([0.0, 0.02, 0.45])
+    truth = se3(np.eye(3), [0.005, 0.0, 0.0]) @ _turn(4.0, centre)
+    (f0, f1) = _box_frames(truth)
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    source = make_cloud(pts[valid & f0[2]], voxel=0.003, normal_radius=0.01)
+    p1, v1 = backproject_depth(np.nan_to_num(f1[1]), K)
+    monkeypatch.setattr(motion, "twist_by_reprojection", lambda M, *a: M)  # the tracks' turn: none here
+    lid = Symmetry("axis_symmetric", np.array([1.0, 0.0, 0.0]), 0.0, centre)  # the turn swings this axis
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (2, 1, 1)), depth=np.stack([f0[1], f1[1]]), symmetry=lid,
+                        points=np.asarray(source.points), tracks=SimpleNamespace(uv=np.zeros((2, 1, 2))))
+    clip = SimpleNamespace(K=K, rgb=np.stack([f0[0], f1[0]]))
+    wrong = _turn(3.0, centre) @ truth
+    flat = (np.zeros((0, 3)), np.zeros((0, 3)))  # no revolved side: a flat lid
+    look = motion._Look(surface=flat, source=motion.facing_normals(source, np.zeros(3)))
+    out = TrackedMotion()._twist(clip, x, wrong, wrong, np.eye(4), None, None, 1, look, source, p1[v1 & f1[2]])
+    np.testing.assert_array_equal(out, wrong)  # the pose is not the pixels'
+    assert abs(look.disagree[1] - 3.0) < 0.5, look.disagree  # but how far they put the axis is recorded
+    look = motion._Look(surface=flat, source=look.source)
+    TrackedMotion(pose_polish_ratio=None)._twist(clip, x, wrong, wrong, np.eye(4), None, None, 1, look, source,
+                                                 p1[v1 & f1[2]])
+    assert look.disagree == {}  # the pixels' fits off: nothing compared
+
+
 @pytest.mark.parametrize("refused", [False, True])
 def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypatch, refused):
     import egotraj_builders.stages.motion as motion
 
     M, turned, polished = np.eye(4), _turn(20.0, np.zeros(3)), _turn(1.0, np.zeros(3))
     monkeypatch.setattr(motion, "twist_by_photometry", lambda *a, **k: turned)
-    monkeypatch.setattr(motion, "pose_by_photometry", lambda starts, *a, **k: turned)
+    monkeypatch.setattr(motion, "pose_by_photometry", lambda starts, *a, **k: (turned, turned) if k.get("unbounded")
+                        else turned)
     monkeypatch.setattr(motion, "photometric_cost", lambda P, *a, **k: 1.0)
     monkeypatch.setattr(motion, "blurred_greys", lambda rgb, cache, frames: {k: ((np.zeros((1, 4, 4)),) * 3,)
                                                                              for k in frames})

@@ -7,12 +7,10 @@ import pytest
 
 pytest.importorskip("open3d")
 
-from egotraj_builders.stages.photometric_plane import blurred_frames
+from egotraj_builders.stages.photometric_plane import blurred_frames, grey_frame, grey_levels
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.twist import (
     depth_residual,
-    grey_frame,
-    grey_levels,
     photometric_cost,
     pose_by_photometry,
     revolved_surface,
@@ -101,9 +99,16 @@ def test_the_whole_pose_comes_from_the_pixels_and_the_range_from_the_given_motio
     kept = pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1], range_from=far)
     c_kept, c_far = kept[:3, :3] @ centre + kept[:3, 3], far[:3, :3] @ centre + far[:3, 3]
     assert abs(np.linalg.norm(c_kept) - np.linalg.norm(c_far)) < 0.001
-    # a correction beyond max_deg is refused: the best start comes back
-    assert np.array_equal(pose_by_photometry([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1], max_deg=1.0),
-                          np.eye(4))
+    # a correction beyond max_deg is refused: the best start comes back ...
+    args = ([np.eye(4)], refs, surface, frame, K, np.eye(4), f1[1])
+    assert np.array_equal(pose_by_photometry(*args, max_deg=1.0), np.eye(4))
+    # ... and the unbounded fit still says how far the pixels would move it (what curation compares)
+    bounded, free = pose_by_photometry(*args, max_deg=1.0, unbounded=True)
+    assert np.array_equal(bounded, np.eye(4)) and np.allclose(free, out)
+    # where no point of the surface is usable (the camera looks away), the pixels say nothing: no fit
+    away = se3(Rotation.from_euler("y", 180, degrees=True).as_matrix(), np.zeros(3))
+    kept, free = pose_by_photometry([away], *args[1:], unbounded=True)
+    assert kept is away and free is None
 
 
 def _prism(sides: int | None, step_m: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
@@ -156,3 +161,4 @@ def test_pose_disagreement_leaves_out_the_turn_about_a_symmetry_axis():
     can = Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.0)
     assert pose_disagreement_deg(A, B, can) == pytest.approx(4.0)  # only where the axis points
     assert pose_disagreement_deg(A, se3(about_y, np.zeros(3)), can) == pytest.approx(0.0, abs=1e-6)
+    assert np.isnan(pose_disagreement_deg(A, None, can))  # no fit (the pixels showed nothing): not an agreement
