@@ -60,6 +60,10 @@ class CurationConfig:
             those within 5° by at most 2.71°. The pixels' fit is read unbounded (how far they would move the
             pose, also where that is more than the fit may correct), and a step where they show nothing counts
             as unmeasured, not as agreement. None: no test.
+        min_pinned_share: drop a clip where the refinement against the first frame was accepted with
+            ``min_refine_fitness`` at fewer than this share of its steps: its motion then rests on the 2D tracks
+            alone (a raw held-out take of a 114-pixel container, 46° off at exact depth). Every clip kept on the
+            tuning and diagnosis sets had it accepted at every step. None: no test (also without a refinement).
     """
 
     min_seg_score: float = 0.3
@@ -71,6 +75,7 @@ class CurationConfig:
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8
+    min_pinned_share: float | None = 0.5
 
 
 @dataclass(frozen=True)

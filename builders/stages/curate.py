@@ -75,7 +75,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     than the 2D tracks can follow. Not where ``plane_share[t] >= cfg.max_plane_share`` (:func:`plane_share`):
     an object lying flat on the table (a spoon) has a surface that the table's points fit in many poses.
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
-    not measured (``cfg.max_pose_disagreement_deg``).
+    not measured (``cfg.max_pose_disagreement_deg``). A clip whose refinement pins too few steps is dropped too
+    (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran).
     """
     if is_rigid is False:
         return Drop("rigidity", "the manipulated object is not rigid")
@@ -97,7 +98,18 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "
                               f"{float(reg_fitness[bad[0]]):.2f} < {cfg.min_reg_fitness})")
-    return _disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg)
+    return _disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg) or _unpinned_drop(refine_fitness, cfg)
+
+
+def _unpinned_drop(refine_fitness, cfg) -> Drop | None:
+    """A :class:`Drop` where the refinement pins fewer than ``cfg.min_pinned_share`` of the steps after the first."""
+    if cfg.min_pinned_share is None or refine_fitness is None or len(refine_fitness) < 2:
+        return None
+    share = float(np.mean(np.asarray(refine_fitness, float)[1:] >= cfg.min_refine_fitness))
+    if share >= cfg.min_pinned_share:
+        return None
+    return Drop("motion", f"the refinement against the first frame is accepted at only {100 * share:.0f}% of the "
+                          f"steps (< {100 * cfg.min_pinned_share:.0f}%): the motion rests on the 2D tracks alone")
 
 
 def _disagreement_drop(disagreement, limit: float | None) -> Drop | None:

@@ -192,7 +192,7 @@ class TrackedMotion:
             M, qual = self.fit_steps(clip, replace(x, symmetry=Symmetry("ok", np.zeros(3), float("inf"))), xyz, ok,
                                      source)
             qual.update(turn_fitted=fitted, turn_refused=refused)  # the turns that refuted it (the refit fits none)
-        support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0)  # what pins each step to frame 0
+        support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0) if self.refine else None  # pins t
         return MotionFit(M, kept, n0, qual, support, refuted=bool(refuted))
 
     def fit_steps(self, clip, x: MotionInputs, xyz: np.ndarray, ok: np.ndarray, source) -> tuple[np.ndarray, dict]:

@@ -85,3 +85,14 @@ def test_a_clip_whose_shape_and_pixels_disagree_on_the_pose_is_dropped():
     assert check(**common(pose_disagreement=np.full(4, nan))) is None  # never measured (a sphere)
     off = CurationConfig(max_pose_disagreement_deg=None)
     assert check(**common(pose_disagreement=np.full(4, 9.0), cfg=off)) is None
+
+
+def test_a_clip_whose_refinement_pins_too_few_steps_is_dropped():
+    """The tracks survive but the refinement is refused at most steps: the motion rests on the 2D tracks alone."""
+    few = np.array([1.0, 0.9, 0.0, 0.0])  # step 0 does not count: 1 of 3 steps pinned
+    drop = check(**common(refine_fitness=few))
+    assert drop.stage == "motion" and "only 33% of the steps (< 50%)" in drop.reason
+    assert check(**common(refine_fitness=np.array([1.0, 0.9, 0.6, 0.0]))) is None  # 2 of 3
+    assert check(**common(refine_fitness=np.array([1.0, 0.9, 0.4, 0.4]))) is not None  # accepted, but not tight
+    assert check(**common(refine_fitness=None)) is None  # no refinement ran (given poses)
+    assert check(**common(refine_fitness=few, cfg=CurationConfig(min_pinned_share=None))) is None
