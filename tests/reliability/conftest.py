@@ -45,3 +45,6 @@ def clip_dir(tmp_path_factory):
 
 
 BUILD_READERS = {"hot3d": {"min_displacement_m": 0.0}}
+# at 96² the refinement against the first frame is refused at most steps, which curation rightly drops
+# (min_pinned_share); the rebuild tests need a kept sample
+BUILD_OVERRIDES = {"curate": {"min_pinned_share": None}}

@@ -13,9 +13,9 @@ from egotraj_builders.build import BuildConfig, BuildError, build
 from egotraj_data.cli import main
 from egotraj_data.records import from_sample
 from egotraj_data.shards import iter_samples
-from tests.reliability.conftest import BUILD_READERS
+from tests.reliability.conftest import BUILD_OVERRIDES, BUILD_READERS
 
-CFG = BuildConfig(shard_maxcount=4, plots=False, readers=BUILD_READERS)
+CFG = BuildConfig(shard_maxcount=4, plots=False, readers=BUILD_READERS, overrides=BUILD_OVERRIDES)
 
 
 def records(out):
@@ -46,7 +46,7 @@ def test_an_edited_description_and_other_backends_are_recomputed(raw_copy, tmp_p
     assert any("slowly" in t for t in texts) or failed  # the new text (or its clip's drop), never the old one
     assert not any(t == d["text"].replace("C slowly ", "C ", 1) for t in texts)
     other = build(out, egoexo4d=raw_copy / "ee", cfg=BuildConfig(shard_maxcount=4, plots=False, readers=BUILD_READERS,
-                                                                 overrides={"n_points": 256}))
+                                                                 overrides={**BUILD_OVERRIDES, "n_points": 256}))
     assert counts(other) == (n, 0)  # other parameters: every clip again
     assert all(r["points"].shape == (256, 6) for r in records(out).values())
     hashes = {r["params_hash"] for r in records(out).values()}
