@@ -105,7 +105,7 @@ def _unpinned_drop(refine_fitness, cfg) -> Drop | None:
     """A :class:`Drop` where the refinement pins fewer than ``cfg.min_pinned_share`` of the steps after the first."""
     if cfg.min_pinned_share is None or refine_fitness is None or len(refine_fitness) < 2:
         return None
-    share = float(np.mean(np.asarray(refine_fitness, float)[1:] >= cfg.min_refine_fitness))
+    share = float(np.mean(_pinned(refine_fitness, None, cfg)[1:]))  # the tightness alone: lying flat is not refused
     if share >= cfg.min_pinned_share:
         return None
     return Drop("motion", f"the refinement against the first frame is accepted at only {100 * share:.0f}% of the "

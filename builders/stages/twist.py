@@ -192,9 +192,10 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
 
     ``surface``: the object's whole surface of revolution and its normals (:func:`revolved_surface`);
     ``M_prev`` the motion kept at t-1; ``grey``, ``poses`` (``T_first_from_t``) and ``depth`` (metres,
-    optional): frames t-1 and t (:func:`~egotraj_builders.stages.photometric_plane.grey_frame`). The surface is moved by ``M_prev`` and read in frame
-    t-1, then moved by ``M`` turned by each angle and read in frame t, where it is seen (:func:`_seen`:
-    facing the camera by ``min_cos``, and not behind what the depth shows by more than ``occlusion``);
+    optional): frames t-1 and t (:func:`~egotraj_builders.stages.photometric_plane.grey_frame`). The surface is
+    moved by ``M_prev`` and read in frame t-1, then moved by ``M`` turned by each angle and read in frame t, where
+    it is seen (:func:`_seen`: facing the camera by ``min_cos``, and not behind what the depth shows by more than
+    ``occlusion``);
     the cost is 1 - the zero-mean normalised cross-correlation of the points seen in both (a change of
     overall brightness does not count). Frame to frame, the texture is the same texture under nearly the
     same light, whichever side of the object is in view; the 2D pixels are compared, not tracks, so nothing
