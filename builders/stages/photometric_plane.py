@@ -135,6 +135,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
                       blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
                       edge_px: int = 6, min_pixels: int = 2000, max_change: float = 0.1,
                       max_rel_sd: float = 0.005, max_disagreement: float | None = 0.015,
+                      noise_band: float | None = 3.0, depth_roughness: float = 0.0,
                       ) -> tuple[tuple[np.ndarray, float] | None, dict]:
     """The support plane in metric units, from the images and metric camera poses.
 
@@ -146,6 +147,17 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     occluding contour is mistaken for texture, not ``moving``) are the measurements, the most textured
     ``max_pixels`` of them; a pixel is skipped in frame t where it falls on ``moving[t]`` or the depth
     there is more than 5 % in front of the plane (an occluder).
+
+    A depth map with much per-pixel noise scatters the table's own pixels off its plane, and the erosion by
+    ``edge_px`` then leaves almost none. Where ``band`` leaves fewer than ``min_pixels`` in frame 0 or in the
+    last compared frame (the reverse fit's reference), the band widens to ``noise_band`` times the depth's
+    roughness beside the object (``depth_roughness``,
+    :func:`~egotraj_builders.stages.support_plane.plane_roughness`; 3: three robust sigmas), if that is wider.
+    The measurements are still the table's texture, carried by the plane's warp; a pixel off the table is a
+    Huber outlier. Raw held-out takes at 2 % depth error (stop 39's diagnosis set) had the plane refused in
+    17 of the 19 runs with a plane, 15 for want of pixels; with the fallback in 2. It is only a fallback:
+    a band widened wherever the depth is rough changed tuning runs that had pixels enough, mostly for the
+    worse (a spoon from 9.6° to 58° off), and the tuning sets never lacked them.
 
     Only the poses' translation makes the distance observable (``d`` scales the parallax), so the fit
     is rejected, returning ``(None, report)``, when fewer than ``min_pixels`` pixels are usable, when the
@@ -182,19 +194,27 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         max_change: largest accepted relative change of the plane's distance at the object.
         max_rel_sd: largest accepted relative standard error of ``d``.
         max_disagreement: largest accepted relative difference of the two references' plane depth at the object.
+        noise_band: the widened band in units of ``depth_roughness`` (None: ``band`` alone).
+        depth_roughness: how far the depth bends the table beside the object (relative; 0: exactly flat; NaN:
+            unknown, ``band`` alone).
 
     Returns:
-        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd``, ``change`` and
-        ``disagreement`` (NaN when not checked).
+        ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd``, ``change``,
+        ``disagreement`` (NaN when not checked) and ``band`` (the one used).
     """
     n, d = np.asarray(plane[0], float), float(plane[1])
     if d < 0:
         n, d = -n, -d
     T = len(depth)
-    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan"), "disagreement": float("nan")}
+    report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan"), "disagreement": float("nan"),
+              "band": float(band)}
     if T < 2:
         return None, report
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
+    if noise_band is not None and np.isfinite(depth_roughness) and noise_band * depth_roughness > band:
+        band = _band(depth, K, poses, (n, d), moving, (0, frames[-1]), (band, noise_band * depth_roughness),
+                     edge_px, min_pixels)
+    report["band"] = float(band)
     opts = dict(max_pixels=max_pixels, blurs=blurs, iters=iters, band=band, edge_px=edge_px, min_pixels=min_pixels)
     fit = _fit_plane(images, K, poses, (n, d), depth, moving, [0, *frames], **opts)
     if fit is None:
@@ -210,6 +230,20 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         if not report["disagreement"] <= max_disagreement:
             return None, report
     return (n_new, float(d_new)), report
+
+
+def _band(depth, K, poses, plane, moving, refs, bands: tuple[float, float], edge_px: int, min_pixels: int) -> float:
+    """The narrow band of ``bands`` ``(narrow, wide)``, or the wide one where the narrow falls short.
+
+    Short: it leaves a frame of ``refs`` fewer than ``min_pixels`` table pixels (:func:`_table_pixels`);
+    ``plane`` is in first-frame coordinates.
+    """
+    n, d = plane
+    for t in refs:
+        R, c = poses[t][:3, :3], poses[t][:3, 3]
+        if len(_table_pixels(depth[t], K, (R.T @ n, d - n @ c), moving[t], bands[0], edge_px)[0]) < min_pixels:
+            return bands[1]
+    return bands[0]
 
 
 def _fit_plane(images, K, poses, plane, depth, moving, used_frames: list[int], *, max_pixels, blurs, iters, band,

@@ -47,7 +47,7 @@ class PlaneCalibration:
     n_pixels: np.ndarray
     applied: np.ndarray
     scale: str = "first"  # whose scale the depth has after calibration: "first", "plane" or "photometric"
-    photometric: dict | None = None  # photometric_plane's report (pixels, frames, relative sd, change)
+    photometric: dict | None = None  # photometric_plane's report (pixels, frames, relative sd, change, band)
     object_scale: dict | None = None  # object_scale's report (scale, rel_sd, pixels, frames, baseline, reason)
 
 
@@ -251,7 +251,9 @@ def calibrate_to_plane(depth: np.ndarray, K: np.ndarray, poses: np.ndarray, movi
     if scale == "photometric":
         from egotraj_builders.stages.photometric_plane import photometric_plane
 
-        metric, report = photometric_plane(images, K, poses, plane, depth, moving, **(photometric or {}))
+        rough = plane_roughness(depth[0], K, plane, moving[0] if object0 is None else object0)
+        metric, report = photometric_plane(images, K, poses, plane, depth, moving,
+                                           **{"depth_roughness": rough, **(photometric or {})})
         plane, scale = (metric, "photometric") if metric is not None else (plane, "first")
     vv, uu = np.mgrid[0:H, 0:W].astype(np.float64)
     basis = _affine_basis(uu, vv, (H, W))  # (H, W, 3)

@@ -148,6 +148,29 @@ def test_the_plane_distance_is_measured_from_images_and_metric_poses():
     assert abs(report["change"] + 0.03 / 1.03) < 0.003 and report["rel_sd"] < 0.005
 
 
+def test_under_per_pixel_depth_noise_the_plane_band_widens_with_the_measured_roughness(rng):
+    from egotraj_builders.stages.photometric_plane import photometric_plane
+    from egotraj_builders.stages.support_plane import plane_roughness, support_plane
+
+    poses = walk(9, [0.03, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    moving = np.zeros(exact.shape, bool)
+    moving[:, 85:105, 60:80] = True
+    noisy = (exact * 1.03 * (1 + 0.03 * rng.standard_normal(exact.shape))).astype(np.float32)  # 3 % per pixel
+    plane = support_plane(noisy[0], K, moving[0])
+    rough = plane_roughness(noisy[0], K, plane, moving[0])
+    assert 0.02 < rough < 0.04, rough
+    kw = dict(frame_step=1, min_pixels=500, depth_roughness=rough)
+    narrow, report = photometric_plane(images, K, poses, plane, noisy, moving, noise_band=None, **kw)
+    assert narrow is None and report["pixels"] == 0 and report["band"] == 0.02  # eroded away: too few pixels
+    metric, report = photometric_plane(images, K, poses, plane, noisy, moving, **kw)
+    assert metric is not None and report["band"] == pytest.approx(3 * rough), report
+    assert abs(abs(metric[1]) - 0.45) < 0.45 * 0.003, metric[1]  # the noisy depth's own plane is 3 % too far
+    smooth = (exact * 1.03).astype(np.float32)  # enough pixels in the narrow band: it stays, whatever the roughness
+    _, report = photometric_plane(images, K, poses, support_plane(smooth[0], K, moving[0]), smooth, moving, **kw)
+    assert report["band"] == 0.02 and report["pixels"] >= 500
+
+
 def test_without_translation_the_plane_distance_is_not_observable():
     from egotraj_builders.stages.photometric_plane import photometric_plane
     from egotraj_builders.stages.support_plane import support_plane
