@@ -49,6 +49,12 @@ class CurationConfig:
             diagnosis clips at 2 % depth error: objects not lying on the table have at most 12 % of their
             points there in the first frame, spoons lying flat 36-59 %. None: no test.
         min_points: tracked (or object) points with depth in the first frame.
+        min_inner_pixels: first-frame object pixels with depth at least 2 px inside the mask's outline
+            (:func:`~egotraj_builders.stages.clouds.inner_pixels`). A thin or distant object's depth is otherwise
+            read at its edges, which a monocular estimate smears towards the background: a held-out raw spoon
+            with 18 such pixels was kept with its first-frame position 20 cm off at 2 % depth error. 100, the
+            object's own scale fit's minimum. On the tuning sets only two ladles and a spoon have fewer; their
+            runs came out 5-69° off, or were dropped for lost tracks. None: no test.
         min_reg_fitness: camera registration fitness at every step.
         drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
             cut off, so its cloud and centroid are partial).
@@ -72,6 +78,7 @@ class CurationConfig:
     max_plane_share: float | None = 0.5
     plane_contact_m: float = 0.01
     min_points: int = 12
+    min_inner_pixels: int | None = 100
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8

@@ -20,7 +20,7 @@ from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
-from egotraj_builders.stages.clouds import off_surface, surface_centroid
+from egotraj_builders.stages.clouds import inner_pixels, off_surface, surface_centroid
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
@@ -211,7 +211,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
                                track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,
                                cfg=cfg.curate, refine_fitness=fit.support,
                                plane_share=res.quality.get("plane_share"),
-                               pose_disagreement=res.quality.get("pose_disagreement_deg"))
+                               pose_disagreement=res.quality.get("pose_disagreement_deg"),
+                               inner_pixels=len(inner_pixels(depth[0], seg.mask)[0]))
     return res
 
 

@@ -1,4 +1,4 @@
-"""Point-cloud helpers (voxels, normals, nearness, surface centroid), in metres in any one frame.
+"""Point-cloud helpers (voxels, normals, nearness, inner pixels, surface centroid), in metres in any one frame.
 
 Their output order is deterministic (Open3D's voxel_down_sample is not:
 its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
@@ -65,6 +65,18 @@ def off_surface(depth: np.ndarray, mask: np.ndarray, *, window: int = 5, rel: fl
     with np.errstate(invalid="ignore"):
         out[y1:y2, x1:x2] = m & np.isfinite(d) & ~(np.abs(d - med) <= rel * med)
     return out
+
+
+def inner_pixels(depth: np.ndarray, mask: np.ndarray, erode_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, u)`` of the pixels of ``mask`` (H, W) bool with depth, ``erode_px`` or more inside its outline.
+
+    ``depth`` (H, W) metres, NaN or 0 where none. The outline is left out: there a depth estimate mixes the
+    object with what lies behind it.
+    """
+    import cv2
+
+    inner = cv2.erode(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1,) * 2))
+    return np.nonzero(inner.astype(bool) & np.isfinite(depth) & (np.nan_to_num(depth) > 0))
 
 
 def surface_centroid(depth: np.ndarray, mask: np.ndarray, measured: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -18,17 +18,10 @@ Pure function over arrays; units: metres, pixels, first-action-frame camera coor
 from __future__ import annotations
 
 import numpy as np
+from egotraj_builders.stages.clouds import inner_pixels
 from egotraj_builders.stages.photometric_plane import blurred_frames, photometric_normal_equations
 
 from egotraj_data.geometry import backproject_pixels, project, transform_points
-
-
-def _object_pixels(depth0: np.ndarray, mask0: np.ndarray, erode_px: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(v, u)`` of the mask's pixels with depth, ``erode_px`` inside its contour (no silhouette, no flying pixels)."""
-    import cv2
-
-    inner = cv2.erode(mask0.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * erode_px + 1,) * 2))
-    return np.nonzero(inner.astype(bool) & np.isfinite(depth0) & (np.nan_to_num(depth0) > 0))
 
 
 def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: np.ndarray, mask0: np.ndarray, *,
@@ -132,7 +125,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         return refuse(f"{T - 1} lead-in frame(s), fewer than {min_frames}")
     if base < min_baseline:
         return refuse(f"the camera moves {100 * base:.2f} cm in the lead-in, less than {100 * min_baseline:.2f}")
-    vv, uu = _object_pixels(depth0, mask0, erode_px)
+    vv, uu = inner_pixels(depth0, mask0, erode_px)
     if len(uu) < min_pixels:
         return refuse(f"{len(uu)} object pixels with depth, fewer than {min_pixels}")
     gray = np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) if f.ndim == 3 else f for f in images])

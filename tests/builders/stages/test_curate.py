@@ -96,3 +96,20 @@ def test_a_clip_whose_refinement_pins_too_few_steps_is_dropped():
     assert check(**common(refine_fitness=np.array([1.0, 0.9, 0.4, 0.4]))) is not None  # accepted, but not tight
     assert check(**common(refine_fitness=None)) is None  # no refinement ran (given poses)
     assert check(**common(refine_fitness=few, cfg=CurationConfig(min_pinned_share=None))) is None
+
+
+def test_a_clip_whose_object_has_too_little_depth_inside_its_outline_is_dropped():
+    from egotraj_builders.stages.clouds import inner_pixels
+
+    v, u = np.mgrid[0:64, 0:64]
+    depth = np.full((64, 64), 0.6, np.float32)
+    thin = (np.abs(u - 32) <= 2) & (v >= 10) & (v < 50)  # a 5-pixel-wide handle: only its middle column is inside
+    assert len(inner_pixels(depth, thin)[0]) == 36  # 2 px in from each end too
+    wide = (np.abs(u - 32) <= 8) & (v >= 10) & (v < 50)
+    assert len(inner_pixels(depth, wide)[0]) == 13 * 36  # 2 px in from every side
+    assert len(inner_pixels(np.where(wide, np.nan, depth), wide)[0]) == 0  # no depth: nothing counted
+    drop = check(**common(inner_pixels=36))
+    assert drop.stage == "depth" and drop.reason.startswith("only 36 of the object's pixels with depth lie 2 px")
+    assert check(**common(inner_pixels=13 * 36)) is None
+    assert check(**common(inner_pixels=None)) is None  # not counted
+    assert check(**common(inner_pixels=36, cfg=CurationConfig(min_inner_pixels=None))) is None
