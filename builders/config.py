@@ -52,9 +52,11 @@ class CurationConfig:
         min_inner_pixels: first-frame object pixels with depth at least 2 px inside the mask's outline
             (:func:`~egotraj_builders.stages.clouds.inner_pixels`). A thin or distant object's depth is otherwise
             read at its edges, which a monocular estimate smears towards the background: a held-out raw spoon
-            with 18 such pixels was kept with its first-frame position 20 cm off at 2 % depth error. 100, the
-            object's own scale fit's minimum. On the tuning sets only two ladles and a spoon have fewer; their
-            runs came out 5-69° off, or were dropped for lost tracks. None: no test.
+            with 18 such pixels was kept with its first-frame position 20 cm off at 2 % depth error. At 448²,
+            100 (the object's own scale fit's minimum): on the tuning sets only two ladles and a spoon have fewer,
+            and their runs came out 5-69° off or were dropped for lost tracks. The count is absolute, so at 224²
+            (``make demo``) it dropped 10 of 13 clips: None (no test) by default, until a form that does not
+            depend on the resolution is chosen.
         min_reg_fitness: camera registration fitness at every step.
         drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
             cut off, so its cloud and centroid are partial).
@@ -78,7 +80,7 @@ class CurationConfig:
     max_plane_share: float | None = 0.5
     plane_contact_m: float = 0.01
     min_points: int = 12
-    min_inner_pixels: int | None = 100
+    min_inner_pixels: int | None = None
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8

@@ -108,8 +108,9 @@ def test_a_clip_whose_object_has_too_little_depth_inside_its_outline_is_dropped(
     wide = (np.abs(u - 32) <= 8) & (v >= 10) & (v < 50)
     assert len(inner_pixels(depth, wide)[0]) == 13 * 36  # 2 px in from every side
     assert len(inner_pixels(np.where(wide, np.nan, depth), wide)[0]) == 0  # no depth: nothing counted
-    drop = check(**common(inner_pixels=36))
+    on = CurationConfig(min_inner_pixels=100)
+    drop = check(**common(inner_pixels=36, cfg=on))
     assert drop.stage == "depth" and drop.reason.startswith("only 36 of the object's pixels with depth lie 2 px")
-    assert check(**common(inner_pixels=13 * 36)) is None
-    assert check(**common(inner_pixels=None)) is None  # not counted
-    assert check(**common(inner_pixels=36, cfg=CurationConfig(min_inner_pixels=None))) is None
+    assert check(**common(inner_pixels=13 * 36, cfg=on)) is None
+    assert check(**common(inner_pixels=None, cfg=on)) is None  # not counted
+    assert check(**common(inner_pixels=36)) is None  # off by default
