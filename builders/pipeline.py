@@ -212,7 +212,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
                                cfg=cfg.curate, refine_fitness=fit.support,
                                plane_share=res.quality.get("plane_share"),
                                pose_disagreement=res.quality.get("pose_disagreement_deg"),
-                               inner_pixels=len(inner_pixels(depth[0], seg.mask)[0]))
+                               inner_pixels=None if cfg.curate.min_inner_pixels is None
+                               else len(inner_pixels(depth[0], seg.mask)[0]))
     return res
 
 

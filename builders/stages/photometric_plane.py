@@ -11,7 +11,7 @@ its true distance. Gauss-Newton on ``m = n / d`` recovers that distance. The gre
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.stages.support_plane import _centroid, _huber_weights
+from egotraj_builders.stages.support_plane import _centroid, _huber_weights, plane_in_camera
 
 from egotraj_data.geometry import backproject_depth, backproject_pixels
 
@@ -238,10 +238,9 @@ def _band(depth, K, poses, plane, moving, refs, bands: tuple[float, float], edge
     Short: it leaves a frame of ``refs`` fewer than ``min_pixels`` table pixels (:func:`_table_pixels`);
     ``plane`` is in first-frame coordinates.
     """
-    n, d = plane
     for t in refs:
-        R, c = poses[t][:3, :3], poses[t][:3, 3]
-        if len(_table_pixels(depth[t], K, (R.T @ n, d - n @ c), moving[t], bands[0], edge_px)[0]) < min_pixels:
+        vv, _ = _table_pixels(depth[t], K, plane_in_camera(plane, poses[t]), moving[t], bands[0], edge_px)
+        if len(vv) < min_pixels:
             return bands[1]
     return bands[0]
 
@@ -283,10 +282,9 @@ def _reverse_disagreement(images, K, poses, start, fitted, depth, moving, used_f
     last = used_frames[-1]
     T_first_last = poses[last]
     R, t = T_first_last[:3, :3], T_first_last[:3, 3]
-    n, d = start
     rev = [last, *used_frames[-2::-1]]
-    fit = _fit_plane(images, K, np.linalg.inv(T_first_last) @ poses, (R.T @ n, d - n @ t), depth, moving, rev,
-                     **opts)
+    fit = _fit_plane(images, K, np.linalg.inv(T_first_last) @ poses, plane_in_camera(start, T_first_last), depth,
+                     moving, rev, **opts)
     if fit is None:
         return float("inf")
     m_rev = R @ fit[0]  # m·X_last = 1  ->  (R m)·X_first = 1 + (R m)·t

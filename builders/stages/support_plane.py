@@ -183,6 +183,13 @@ def _can_hold(obj: np.ndarray, n: np.ndarray, d: float, max_gap: float, tol: flo
     return bool(np.median(h) >= -tol and np.percentile(np.abs(h), 5) <= max_gap)
 
 
+def plane_in_camera(plane: tuple[np.ndarray, float], pose: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plane ``n·X = d`` of first-frame coordinates (metres) in camera t's, ``pose`` = ``T_first_from_t``."""
+    n, d = plane
+    R, c = pose[:3, :3], pose[:3, 3]  # X_first = R X_t + c
+    return R.T @ n, d - n @ c
+
+
 def _frame_field(depth_t, pose_t, plane, moving_t, grid, ring_px: int, gap_px: int, band: float,
                  min_pixels: int, min_support: float) -> tuple[np.ndarray | None, int]:
     """Frame t's affine field ``[a, b, c]`` of plane depth / estimated depth on the ring around the object.
@@ -192,9 +199,7 @@ def _frame_field(depth_t, pose_t, plane, moving_t, grid, ring_px: int, gap_px: i
     """
     uu, vv, rays = grid
     H, W = depth_t.shape
-    n0, d0 = plane
-    R, c = pose_t[:3, :3], pose_t[:3, 3]  # X_first = R X_t + c
-    n_t, d_t = R.T @ n0, d0 - n0 @ c  # the plane in camera t
+    n_t, d_t = plane_in_camera(plane, pose_t)
     with np.errstate(divide="ignore", invalid="ignore"):
         z_plane = d_t / (rays @ n_t)
         ratio = z_plane / depth_t
