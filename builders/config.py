@@ -102,6 +102,14 @@ class PipelineConfig:
         lead_in_s: seconds before the localised span kept as the clip's lead-in (``Clip.lead_in``), where
             the object is at rest: the calibration measures the object's own depth scale there when the
             camera poses are metric. 0 keeps none.
+        symmetry_lead_in: the symmetry mark (the record's ``quality``) is tested on frame 0's object depth fused
+            with the lead-in's (:func:`~egotraj_builders.stages.clouds.fused_at_rest`; the depth backend also
+            runs on the lead-in's frames) where the camera poses are metric; the motion's own test keeps frame
+            0's cloud. Per-pixel noise, holes and flying pixels change from frame to frame and hide a surface of
+            revolution in one frame's cloud. Diagnosis clips 1320-1339 at 2 %: 10 of the 12 kept symmetric objects
+            marked, 12 of 12 with it (and a mug whose handle frame 0 hides, as at exact depth); held out, clips
+            1340-1359: 8 of 11 -> 11 of 11 at 2 %, 2 of 7 -> 7 of 7 at 5 % (one other marked). The motion, and
+            so every accuracy figure, is the same either way.
     """
 
     describe: StageConfig = StageConfig("given")
@@ -119,6 +127,7 @@ class PipelineConfig:
     flying_rel: float = 0.1
     flying_window: int = 5
     lead_in_s: float = 0.5
+    symmetry_lead_in: bool = True
 
     def stages(self) -> dict[str, StageConfig]:
         """Stage name -> its config, in run order."""

@@ -20,7 +20,7 @@ from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
-from egotraj_builders.stages.clouds import inner_pixels, off_surface, surface_centroid
+from egotraj_builders.stages.clouds import fused_at_rest, inner_pixels, off_surface, surface_centroid
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
@@ -175,7 +175,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
         seg = _backend(cfg, "segment").segment(clip, res.object_name)
     res.mask, res.seg_score = seg.mask, seg.score
     with _stage(res, "depth", cfg):
-        depth = _backend(cfg, "depth").estimate(clip)
+        depth, lead_depth = _depth(clip, cfg)
     res.depth0 = depth[0]
     with _stage(res, "track", cfg):
         tracks = _backend(cfg, "track").track(clip, seg.mask, depth)
@@ -190,7 +190,8 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "motion", cfg):
         sel = object_pixels(depth[0], seg.mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
         pts0, rgb0 = object_cloud(clip, depth[0], sel)
-        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m)
+        rest = _rest_cloud(clip, cfg, cam.metric, lead_depth, depth[0], res.depth0, seg.mask)
+        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m, rest)
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
                                                               pts0, rgb0, shape))
         if fit.refuted:  # the motion showed the shape is no surface of revolution after all
@@ -217,10 +218,48 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     return res
 
 
-def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float):
+def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | None]:
+    """The clip's depth (T, H, W) metres, and its lead-in's where ``cfg.symmetry_lead_in`` can use it (else None)."""
+    backend = _backend(cfg, "depth")
+    lead = clip.lead_in
+    usable = (cfg.symmetry_lead_in and lead is not None and lead.n_frames and lead.T_world_camera is not None
+              and clip.T_world_camera is not None)
+    return backend.estimate(clip), backend.estimate(lead) if usable else None
+
+
+def _rest_cloud(clip: Clip, cfg: PipelineConfig, metric: bool, lead_depth: np.ndarray | None, depth0: np.ndarray,
+                raw0: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """(N, 3) first-frame object points from frame 0's depth fused with the lead-in's, or None without one.
+
+    The object is at rest in the lead-in while the head moves (:func:`~egotraj_builders.stages.clouds.fused_at_rest`,
+    with the clip's metric camera poses). The estimates ``raw0`` (frame 0) and ``lead_depth`` have not been
+    calibrated; the fused depth takes the calibration's own correction at each pixel (``depth0 / raw0``, its
+    median on the object where ``raw0`` has none), so that the points are in the scale of the first-frame cloud.
+    """
+    if lead_depth is None or not metric:
+        return None
+    from egotraj_data.geometry import se3_inverse
+
+    rel = se3_inverse(clip.T_world_camera[0]) @ clip.lead_in.T_world_camera
+    fused = fused_at_rest(raw0, lead_depth, clip.K, rel, mask)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = depth0 / raw0
+    ok = mask & np.isfinite(ratio)
+    if not ok.any():
+        return None
+    fused = fused * np.where(np.isfinite(ratio), ratio, np.median(ratio[ok]))
+    sel = object_pixels(fused, mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
+    return object_cloud(clip, fused, sel)[0]
+
+
+def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float,
+              rest: np.ndarray | None = None):
     """The symmetry the sample is marked with, and the one the motion stage fits a turn about.
 
     ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).
+    ``rest``: the first-frame object points of the depth fused over the lead-in (:func:`_rest_cloud`), or None.
+    The mark is taken on them where given (``PipelineConfig.symmetry_lead_in``); the motion's test keeps the
+    first frame's own cloud, which the motion is fitted to.
 
     The mark allows for how far the depth bends the table beside the object (``roughness``): a bent can is
     still a can, and its turn about the axis is no more observable from its shape. The motion's special
@@ -232,10 +271,16 @@ def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, c
     plane = getattr(res.calibration, "plane", None)
     normal = None if plane is None else plane[0]
     rough = None if plane is None else plane_roughness(res.depth0, clip.K, plane, mask)
-    mark = rotational_symmetry(pts0, normal, roughness=rough)
-    if plane is not None:  # an object lying flat on the table is symmetric, if at all, about the table's normal
-        mark = lying_flat(mark, float(curate.plane_share(pts0, np.eye(4)[None], plane, contact_m)[0]), normal)
-    return mark, mark.tight or mark
+
+    def test(pts):
+        mark = rotational_symmetry(pts, normal, roughness=rough)
+        if plane is None:
+            return mark
+        # an object lying flat on the table is symmetric, if at all, about the table's normal
+        return lying_flat(mark, float(curate.plane_share(pts, np.eye(4)[None], plane, contact_m)[0]), normal)
+
+    own = test(pts0)
+    return (own if rest is None else test(rest)), own.tight or own
 
 
 def _fill_trajectory(res: Extraction, M: np.ndarray, c0: np.ndarray, pts0, rgb0, poses, n_points: int) -> None:

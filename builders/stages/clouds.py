@@ -1,4 +1,4 @@
-"""Point-cloud helpers (voxels, normals, nearness, inner pixels, surface centroid), in metres in any one frame.
+"""Point-cloud helpers (voxels, normals, nearness, inner pixels, surface centroid, depth fused at rest), in metres.
 
 Their output order is deterministic (Open3D's voxel_down_sample is not:
 its hash-map order changes between runs, and ICP on reordered points differs in the last bits, which
@@ -6,6 +6,8 @@ breaks byte-identical rebuilds).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -123,3 +125,39 @@ def within(points: np.ndarray, ref: np.ndarray, radius: float) -> np.ndarray:
         return np.zeros(0, bool)
     d, _ = cKDTree(ref).query(points, k=1, distance_upper_bound=radius)
     return np.isfinite(d)
+
+
+def fused_at_rest(depth0: np.ndarray, others: np.ndarray, K: np.ndarray, T_first_from_k: np.ndarray,
+                  mask: np.ndarray) -> np.ndarray:
+    """(H, W) metres: ``depth0`` with each ``mask`` pixel the median of its depth over frame 0 and ``others``.
+
+    ``others`` (F, H, W): depth (metres, NaN or 0 = none) of frames in which what ``mask`` shows is at rest (a
+    clip's lead-in), seen from ``T_first_from_k`` (F, 4, 4), first-frame camera from camera k in the depth's
+    units (metric poses). A mask pixel is carried into frame k at its own depth (the mask's median where it
+    has none), the depth found at the pixel it lands on is carried back into frame 0, and the pixel takes the
+    median of those depths (along frame 0's optical axis, OpenCV axes) and its own. An estimator's per-pixel
+    noise, holes and flying pixels differ from frame to frame and shrink in the median; its smooth scale error
+    is much the same in neighbouring frames and stays. Pixels outside ``mask`` keep ``depth0``.
+    """
+    from egotraj_data.geometry import backproject_pixels, project, transform_points
+
+    out = np.array(depth0, dtype=np.float64)
+    v, u = np.nonzero(mask)
+    z0 = np.where(out[v, u] > 0, out[v, u], np.nan)
+    if not len(z0) or not np.isfinite(z0).any():
+        return out
+    X = backproject_pixels(np.stack([u, v], 1).astype(np.float64), np.where(np.isfinite(z0), z0, np.nanmedian(z0)), K)
+    H, W = out.shape
+    zs = [z0]
+    for dk, Tk in zip(others, T_first_from_k):
+        uv = project(transform_points(np.linalg.inv(Tk), X), K)
+        ui, vi = np.round(uv[:, 0]), np.round(uv[:, 1])
+        inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+        zk = np.full(len(z0), np.nan)
+        zk[inside] = dk[vi[inside].astype(int), ui[inside].astype(int)]
+        zk[~(zk > 0)] = np.nan
+        zs.append(transform_points(Tk, backproject_pixels(uv, zk, K))[:, 2])
+    with warnings.catch_warnings():  # a pixel no frame measured stays NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out[v, u] = np.nanmedian(np.stack(zs), axis=0)
+    return out.astype(np.asarray(depth0).dtype)

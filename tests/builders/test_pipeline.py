@@ -230,3 +230,30 @@ def test_the_lead_in_makes_the_objects_depth_metric_with_given_cameras(tmp_path)
     assert abs(res.quality["object_scale"]["scale"] * 1.03 - 1) < 0.01, res.quality["object_scale"]
     off = load_config("egotraj", {"camera": "given", "calibrate": {"backend": "plane", "params": {"lead_in_scale": False}}})
     assert "object_scale" not in extract(clip.select(np.arange(3)), off).quality
+
+
+def test_the_symmetry_mark_reads_the_depth_fused_over_the_lead_in(tmp_path, monkeypatch):
+    """With metric cameras and a lead-in, the mark's cloud is frame 0's object fused at rest, in the cloud's scale."""
+    import egotraj_builders.pipeline as pipeline
+
+    gt = write_clip(tmp_path, seed=2, config=CFG, lead_in_s=0.5, progress=False)
+    clip = read_clip(tmp_path)
+    n = clip.lead_in.n_frames
+    inst = np.stack([cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                     for p in sorted((tmp_path / "ground_truth" / "instances").glob("*.png"))])
+    far = np.where(inst == gt["object_instance_id"], 1.03, 1.0)  # the object 3 % too far: the lead-in corrects it
+    clip = replace(clip, depth=clip.depth * far[n:], T_world_camera=np.asarray(gt["camera_poses"]),
+                   lead_in=replace(clip.lead_in, depth=clip.lead_in.depth * far[:n],
+                                   T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
+    seen, test = [], pipeline._symmetry
+    monkeypatch.setattr(pipeline, "_symmetry", lambda c, r, m, pts0, contact, rest=None: (
+        seen.append((pts0, rest)) or test(c, r, m, pts0, contact, rest)))
+    res = extract(clip.select(np.arange(3)), load_config("egotraj", {"camera": "given"}))
+    assert abs(res.quality["object_scale"]["scale"] * 1.03 - 1) < 0.01
+    pts0, rest = seen[-1]
+    assert rest is not None and abs(len(rest) - len(pts0)) < 0.05 * len(pts0)
+    shift = np.linalg.norm(np.median(rest, 0) - np.median(pts0, 0))
+    assert shift < 0.001, shift  # in the calibrated scale (1.5 cm off in the estimate's own)
+    for off in ({"symmetry_lead_in": False}, {"camera": "registration"}):  # turned off; no metric poses
+        extract(clip.select(np.arange(3)), load_config("egotraj", {"camera": "given", **off}))
+        assert seen[-1][1] is None

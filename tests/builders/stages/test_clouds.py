@@ -1,10 +1,11 @@
-"""Point-cloud helpers: flying pixels at silhouettes, the centroid of a surface with holes in its depth."""
+"""Point-cloud helpers: flying pixels at silhouettes, the centroid of a surface with holes in its depth, depth fused at
+rest."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from egotraj_builders.stages.clouds import off_surface, surface_centroid
+from egotraj_builders.stages.clouds import fused_at_rest, off_surface, surface_centroid
 
 from egotraj_data.geometry import backproject_depth
 
@@ -76,3 +77,42 @@ def test_normals_are_turned_to_face_the_eye_and_nearness_has_a_radius():
     assert not facing_normals(o3d.geometry.PointCloud(cloud.points), np.zeros(3))[1].any()  # no normals: zeros
     assert within(pts, pts[:1] + [0.0, 0.0, 0.009], 0.01).tolist() == [True, False]
     assert within(np.zeros((0, 3)), pts, 0.01).shape == (0,)
+
+
+def _plane_depth(K: np.ndarray, T_first_from_k: np.ndarray, size: int, n: np.ndarray, d: float) -> np.ndarray:
+    """Depth (metres) seen from camera k of the plane ``n . X = d`` (first-frame camera coordinates)."""
+    v, u = np.mgrid[:size, :size].astype(float)
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T  # camera k, z = 1
+    R, t = T_first_from_k[:3, :3], T_first_from_k[:3, 3]
+    return ((d - n @ t) / (rays @ R.T @ n)).astype(np.float32)
+
+
+def test_depth_fused_at_rest_takes_the_noise_out_of_the_mask_and_leaves_the_rest():
+    """A tilted board at rest seen from 9 head poses, per-pixel noise (2 %) and holes new in every frame."""
+    from scipy.spatial.transform import Rotation
+
+    size, rng = 96, np.random.default_rng(3)
+    K = np.array([[90.0, 0, 48], [0, 90.0, 48], [0, 0, 1]])
+    n = np.array([0.0, -0.3, -1.0]) / np.linalg.norm([0.0, -0.3, -1.0])
+    poses = [np.eye(4)]
+    for _ in range(8):  # a head turned by up to 2 degrees and moved by up to 1 cm
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rotation.from_rotvec(rng.normal(0, 0.02, 3)).as_matrix(), rng.normal(0, 0.006, 3)
+        poses.append(T)
+    truth = [_plane_depth(K, T, size, n, -0.5) for T in poses]
+    noisy = [z * (1 + 0.02 * rng.normal(size=z.shape)).astype(np.float32) for z in truth]
+    for z in noisy:
+        z[rng.random(z.shape) < 0.05] = np.nan  # holes
+    mask = np.zeros((size, size), bool)
+    mask[20:76, 20:76] = True
+    fused = fused_at_rest(noisy[0], np.stack(noisy[1:]), K, np.stack(poses[1:]), mask)
+    err = lambda z: np.nanmedian(np.abs(z / truth[0] - 1)[mask])  # noqa: E731
+    assert err(fused) < 0.5 * err(noisy[0]), (err(fused), err(noisy[0]))  # median of 9: 0.41 of one frame's
+    assert np.isfinite(fused[mask]).mean() > 0.999 > np.isfinite(noisy[0][mask]).mean()  # its holes filled
+    np.testing.assert_array_equal(fused[~mask], noisy[0][~mask])  # outside the mask: frame 0's own
+    assert fused.dtype == noisy[0].dtype
+    exact = fused_at_rest(truth[0], np.stack(truth[1:]), K, np.stack(poses[1:]), mask)
+    assert np.abs(exact / truth[0] - 1)[mask].max() < 2e-3  # carried and back: no bias at pixel rounding
+    empty = fused_at_rest(np.full_like(truth[0], np.nan), np.full((2, size, size), np.nan, np.float32), K,
+                          np.stack(poses[1:3]), mask)
+    assert np.isnan(empty).all()  # nothing measured anywhere: nothing invented

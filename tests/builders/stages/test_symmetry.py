@@ -158,6 +158,9 @@ def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(m
     res.calibration.plane = None  # no table: no roughness, one test
     mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can, CONTACT_M)
     assert mark is shape and mark.quality == "axis_symmetric"
+    # the lead-in's fused cloud (here the can unbent) decides the mark; the motion keeps frame 0's own test
+    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02), CONTACT_M, rest=can)
+    assert mark.quality == "axis_symmetric" and shape.quality == "ok"
 
 
 def test_an_object_lying_flat_is_symmetric_only_about_the_tables_normal():
