@@ -329,7 +329,8 @@ class TrackedMotion:
 
         A sphere (``centre``: its centre, first-frame coordinates): the same with only the rotation about the
         centre fitted, the centre where ``M`` puts it (its shape shows none of the rotation, and colored ICP's
-        colour term pulls that back towards frame 0's; the pixels show it, and the depth the centre).
+        colour term pulls that back towards frame 0's; the pixels show it, and the depth the centre), started from
+        t-1's rotation too: the few tracks a hand leaves turn the tracks' start (tuning raw take 2: 12.05 -> 0.65°).
 
         The first frame's object points are fitted to frame t's pixels as frame 0 and frame t-1 show them
         (:func:`pose_by_photometry`, the distance along the ray kept from ``M``). The fit replaces ``M`` only
@@ -366,7 +367,8 @@ class TrackedMotion:
             look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)
         else:  # a sphere: the centre where the refinement puts it, the rotation from the pixels
             c_t = transform_points(M, centre[None])[0]
-            whole = pose_by_photometry([M, se3(init[:3, :3], c_t - init[:3, :3] @ centre)], *args, about=centre)
+            starts = [M, *(se3(S[:3, :3], c_t - S[:3, :3] @ centre) for S in ([init, M_prev] if t > 1 else [init]))]
+            whole = pose_by_photometry(starts, *args, about=centre)
         return whole, args
 
     def _depth_distance(self, look: _Look, target: np.ndarray, pose_t: np.ndarray):

@@ -240,6 +240,15 @@ def test_a_sphere_takes_its_turn_from_the_pixels():
     err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
     assert err < 1.0, err
     assert np.linalg.norm(transform_points(out, centre[None])[0] - centre) < 0.002  # the centre stays put
+    # at rest at t-1 (frame 0 again), then the turn; the few tracks a hand leaves start it 30 degrees off, and the
+    # refinement keeps that turn (a sphere's geometry cannot see it): the fit starts from t-1's rotation too
+    clip = SimpleNamespace(K=K, rgb=np.stack([frames[0][0], frames[0][0], frames[1][0]]))
+    x = SimpleNamespace(poses=np.tile(np.eye(4), (3, 1, 1)), symmetry=sym,
+                        depth=np.stack([frames[0][1], frames[0][1], frames[1][1]]))
+    astray = _turn(30.0, centre)
+    out = TrackedMotion()._twist(clip, x, astray, astray, np.eye(4), X0, None, 2, _Look(), source, target)
+    err = np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+    assert err < 1.0, err
 
 
 @pytest.mark.parametrize("refused_steps", [0, 1, 2])
