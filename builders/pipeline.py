@@ -223,7 +223,7 @@ def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | No
     backend = _backend(cfg, "depth")
     lead = clip.lead_in
     usable = (cfg.symmetry_lead_in and lead is not None and lead.n_frames and lead.T_world_camera is not None
-              and clip.T_world_camera is not None)
+              and clip.T_world_camera is not None and cfg.camera.backend != "registration")  # metric poses only
     return backend.estimate(clip), backend.estimate(lead) if usable else None
 
 
