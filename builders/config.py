@@ -49,14 +49,15 @@ class CurationConfig:
             diagnosis clips at 2 % depth error: objects not lying on the table have at most 12 % of their
             points there in the first frame, spoons lying flat 36-59 %. None: no test.
         min_points: tracked (or object) points with depth in the first frame.
-        min_inner_pixels: first-frame object pixels with depth at least 2 px inside the mask's outline
-            (:func:`~egotraj_builders.stages.clouds.inner_pixels`). A thin or distant object's depth is otherwise
-            read at its edges, which a monocular estimate smears towards the background: a held-out raw spoon
-            with 18 such pixels was kept with its first-frame position 20 cm off at 2 % depth error. At 448²,
-            100 (the object's own scale fit's minimum): on the tuning sets only two ladles and a spoon have fewer,
-            and their runs came out 5-69° off or were dropped for lost tracks. The count is absolute, so at 224²
-            (``make demo``) it dropped 10 of 13 clips: None (no test) by default, until a form that does not
-            depend on the resolution is chosen.
+        min_inner_pixels: first-frame object pixels with depth at least 2 px inside the mask's outline, both
+            counted as at 448² (:func:`~egotraj_builders.stages.clouds.inner_pixels_at`: at 224² the outline is
+            1 px and each pixel counts 4). A thin or distant object's depth is otherwise read at its edges, which a
+            monocular estimate smears towards the background: a held-out raw spoon with 18 such pixels was kept
+            with its first-frame position 20 cm off at 2 % depth error. 100 (the object's own scale fit's minimum):
+            on the tuning sets only two ladles and a spoon have fewer, and their runs came out 5-69° off or were
+            dropped for lost tracks (raw tuning takes at 2 %: GD obs 2.06 / 9.62° -> 1.55 / 5.30°, 16 -> 15 of 24
+            kept). Counted in the frame's own pixels (stop 39) it dropped 10 of the 13 clips of ``make demo``'s
+            224² build; as at 448², one. None: no test.
         min_reg_fitness: camera registration fitness at every step.
         drop_out_of_frame: drop clips whose first-frame mask touches the image border (the object is
             cut off, so its cloud and centroid are partial).
@@ -80,7 +81,7 @@ class CurationConfig:
     max_plane_share: float | None = 0.5
     plane_contact_m: float = 0.01
     min_points: int = 12
-    min_inner_pixels: int | None = None
+    min_inner_pixels: int | None = 100
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8

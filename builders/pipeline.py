@@ -20,7 +20,7 @@ from egotraj_builders.config import PipelineConfig
 from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
-from egotraj_builders.stages.clouds import fused_at_rest, inner_pixels, off_surface, surface_centroid
+from egotraj_builders.stages.clouds import fused_at_rest, inner_pixels_at, off_surface, surface_centroid
 from egotraj_builders.stages.motion import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
@@ -214,7 +214,7 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
                                plane_share=res.quality.get("plane_share"),
                                pose_disagreement=res.quality.get("pose_disagreement_deg"),
                                inner_pixels=None if cfg.curate.min_inner_pixels is None
-                               else len(inner_pixels(depth[0], seg.mask)[0]))
+                               else inner_pixels_at(depth[0], seg.mask))
     return res
 
 

@@ -81,6 +81,16 @@ def inner_pixels(depth: np.ndarray, mask: np.ndarray, erode_px: int = 2) -> tupl
     return np.nonzero(inner.astype(bool) & np.isfinite(depth) & (np.nan_to_num(depth) > 0))
 
 
+def inner_pixels_at(depth: np.ndarray, mask: np.ndarray, side: int = 448) -> float:
+    """How many :func:`inner_pixels` ``mask`` (H, W) would have in a ``side`` x ``side`` frame of the same view.
+
+    The outline left out is 2 px at ``side`` (1 px at half the size, never less), and the count is scaled by
+    ``side**2 / (H * W)``: a threshold on it means the same at any resolution.
+    """
+    k = np.sqrt(mask.size) / side
+    return len(inner_pixels(depth, mask, max(1, round(2 * k)))[0]) / k ** 2
+
+
 def surface_centroid(depth: np.ndarray, mask: np.ndarray, measured: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(3,) metres, camera coordinates (OpenCV axes): the centroid of the surface that every pixel of ``mask`` shows.
 

@@ -64,7 +64,7 @@ def _why_not_pinned(t: int, refine_fitness, share, cfg) -> str:
 def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_kept: np.ndarray,
           n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None,
           plane_share: np.ndarray | None = None, pose_disagreement: np.ndarray | None = None,
-          inner_pixels: int | None = None) -> Drop | None:
+          inner_pixels: float | None = None) -> Drop | None:
     """The first failed check as a :class:`Drop`, or None if the clip is kept.
 
     ``cfg`` is a :class:`~egotraj_builders.config.CurationConfig`.
@@ -78,8 +78,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
     not measured (``cfg.max_pose_disagreement_deg``). A clip whose refinement pins too few steps is dropped too
     (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran), and one with fewer than
-    ``cfg.min_inner_pixels`` first-frame object pixels with depth inside the outline (``inner_pixels``; None: not
-    counted).
+    ``cfg.min_inner_pixels`` first-frame object pixels with depth inside the outline (``inner_pixels``, as at 448²:
+    :func:`~egotraj_builders.stages.clouds.inner_pixels_at`; None: not counted).
     """
     if is_rigid is False:
         return Drop("rigidity", "the manipulated object is not rigid")
@@ -90,9 +90,9 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     if n_points < cfg.min_points:
         return Drop("track", f"only {n_points} tracked points with depth (< {cfg.min_points})")
     if inner_pixels is not None and cfg.min_inner_pixels is not None and inner_pixels < cfg.min_inner_pixels:
-        return Drop("depth", f"only {inner_pixels} of the object's pixels with depth lie 2 px or more inside its "
-                             f"outline (< {cfg.min_inner_pixels}): its depth is read at its edges, where an estimate "
-                             "mixes it with the background")
+        return Drop("depth", f"only {inner_pixels:.0f} of the object's pixels with depth (counted as at 448²) lie "
+                             f"2 px or more inside its outline (< {cfg.min_inner_pixels}): its depth is read at its "
+                             "edges, where an estimate mixes it with the background")
     kept = np.asarray(track_kept, float)
     lost = kept < cfg.min_track_fraction
     if refine_fitness is not None:

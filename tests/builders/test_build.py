@@ -101,7 +101,7 @@ def test_card_and_stats(dataset):
 def test_failures_name_the_stage(dataset):
     out, _ = dataset
     for row in map(json.loads, (out / "failures.jsonl").read_text().splitlines()):
-        assert row["stage"] in ("rigidity", "segment", "track", "camera", "motion") or "(" in row["stage"], row
+        assert row["stage"] in ("rigidity", "segment", "depth", "track", "camera", "motion") or "(" in row["stage"], row
         assert row["reason"] and row["key"]
 
 

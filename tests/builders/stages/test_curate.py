@@ -108,9 +108,26 @@ def test_a_clip_whose_object_has_too_little_depth_inside_its_outline_is_dropped(
     wide = (np.abs(u - 32) <= 8) & (v >= 10) & (v < 50)
     assert len(inner_pixels(depth, wide)[0]) == 13 * 36  # 2 px in from every side
     assert len(inner_pixels(np.where(wide, np.nan, depth), wide)[0]) == 0  # no depth: nothing counted
-    on = CurationConfig(min_inner_pixels=100)
+    on = CurationConfig()
+    assert on.min_inner_pixels == 100  # on by default
     drop = check(**common(inner_pixels=36, cfg=on))
-    assert drop.stage == "depth" and drop.reason.startswith("only 36 of the object's pixels with depth lie 2 px")
+    assert drop.stage == "depth" and drop.reason.startswith("only 36 of the object's pixels with depth (counted as")
     assert check(**common(inner_pixels=13 * 36, cfg=on)) is None
     assert check(**common(inner_pixels=None, cfg=on)) is None  # not counted
-    assert check(**common(inner_pixels=36)) is None  # off by default
+    assert check(**common(inner_pixels=36, cfg=CurationConfig(min_inner_pixels=None))) is None  # turned off
+
+
+def test_the_inner_pixel_count_means_the_same_at_any_resolution():
+    """The same view at 448² and at 224²: the outline's 2 px become 1, and each pixel counts 4."""
+    import cv2
+    from egotraj_builders.stages.clouds import inner_pixels, inner_pixels_at
+
+    v, u = np.mgrid[0:448, 0:448]
+    mask = ((u - 224) ** 2 / 40 ** 2 + (v - 200) ** 2 / 12 ** 2) <= 1  # a thin, distant object seen edge on
+    depth = np.full(mask.shape, 0.8, np.float32)
+    full = inner_pixels_at(depth, mask)
+    assert full == len(inner_pixels(depth, mask)[0])  # at 448² the count is the frame's own
+    half = cv2.resize(mask.astype(np.uint8), (224, 224), interpolation=cv2.INTER_AREA) >= 0.5
+    small = inner_pixels_at(depth[::2, ::2], half)
+    assert abs(small / full - 1) < 0.15, (small, full)
+    assert len(inner_pixels(depth[::2, ::2], half)[0]) < 0.3 * full  # the frame's own count: 4x and more fewer
