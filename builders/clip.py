@@ -149,6 +149,14 @@ class Clip:
         return None if self.T_world_camera is None else self._to_first(self.T_world_camera)
 
     @property
+    def lead_in_poses(self) -> np.ndarray | None:
+        """(F, 4, 4) ``T_first_from_k`` of the lead-in's frames, metres, when it and the clip have camera poses."""
+        lead = self.lead_in
+        if lead is None or lead.T_world_camera is None or self.T_world_camera is None:
+            return None
+        return self._to_first(lead.T_world_camera)
+
+    @property
     def object_poses(self) -> np.ndarray | None:
         """(T, 4, 4) ``T_first_from_object``: the object's pose in the first camera frame, when given."""
         if self.T_world_object is None:

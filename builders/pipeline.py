@@ -221,10 +221,9 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
 def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | None]:
     """The clip's depth (T, H, W) metres, and its lead-in's where ``cfg.symmetry_lead_in`` can use it (else None)."""
     backend = _backend(cfg, "depth")
-    lead = clip.lead_in
-    usable = (cfg.symmetry_lead_in and lead is not None and lead.n_frames and lead.T_world_camera is not None
-              and clip.T_world_camera is not None and cfg.camera.backend != "registration")  # metric poses only
-    return backend.estimate(clip), backend.estimate(lead) if usable else None
+    usable = (cfg.symmetry_lead_in and clip.lead_in_poses is not None and clip.lead_in.n_frames
+              and cfg.camera.backend != "registration")  # metric poses only
+    return backend.estimate(clip), backend.estimate(clip.lead_in) if usable else None
 
 
 def _rest_cloud(clip: Clip, cfg: PipelineConfig, metric: bool, lead_depth: np.ndarray | None, depth0: np.ndarray,
@@ -238,10 +237,7 @@ def _rest_cloud(clip: Clip, cfg: PipelineConfig, metric: bool, lead_depth: np.nd
     """
     if lead_depth is None or not metric:
         return None
-    from egotraj_data.geometry import se3_inverse
-
-    rel = se3_inverse(clip.T_world_camera[0]) @ clip.lead_in.T_world_camera
-    fused = fused_at_rest(raw0, lead_depth, clip.K, rel, mask)
+    fused = fused_at_rest(raw0, lead_depth, clip.K, clip.lead_in_poses, mask)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = depth0 / raw0
     ok = mask & np.isfinite(ratio)

@@ -51,16 +51,14 @@ class SupportPlaneCalibration:
 
         depth, cal = calibrate_to_plane(depth, clip.K, camera.poses, dynamic, images=clip.rgb,
                                         metric_poses=camera.metric, object0=mask, **self.kwargs)
-        lead = clip.lead_in
-        if (not self.lead_in_scale or mask is None or not camera.metric or lead is None
-                or lead.T_world_camera is None or clip.T_world_camera is None):
+        lead_poses = clip.lead_in_poses
+        if not self.lead_in_scale or mask is None or not camera.metric or lead_poses is None:
             return depth, cal
         from egotraj_builders.stages.object_scale import correction_field, object_scale
         from egotraj_builders.stages.support_plane import plane_roughness
 
-        from egotraj_data.geometry import se3_inverse
-
-        poses = se3_inverse(clip.T_world_camera[0]) @ np.concatenate([clip.T_world_camera[:1], lead.T_world_camera])
+        poses = np.concatenate([np.eye(4)[None], lead_poses])
+        lead = clip.lead_in
         rough = np.inf if cal.plane is None else plane_roughness(depth[0], clip.K, cal.plane, mask)  # NaN: unknown
         s, cal.object_scale = object_scale(np.concatenate([clip.rgb[:1], lead.rgb]), clip.K, poses, depth[0], mask,
                                            **{"depth_roughness": rough, **(self.object_scale or {})})
