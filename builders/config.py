@@ -111,6 +111,13 @@ class PipelineConfig:
             marked, 12 of 12 with it (and a mug whose handle frame 0 hides, as at exact depth); held out, clips
             1340-1359: 8 of 11 -> 11 of 11 at 2 %, 2 of 7 -> 7 of 7 at 5 % (one other marked). The motion, and
             so every accuracy figure, is the same either way.
+        centroid_lead_in: where frame 0's depth has a hole over the object (no depth), the trajectory's
+            first-frame centroid takes the depth of those points fused over the lead-in (the same fused depth,
+            with metric camera poses), not that of the hole's edge. Only the position changes. Raw tuning takes
+            (kept runs, ADE obs): 0.50 -> 0.41 cm at 2 %, 2.27 -> 1.52 cm at 5 % (a bottle with half its depth
+            missing: 11.4 -> 3.9 cm); tuning clip list: 0.30 -> 0.30 cm at 2 %, 0.66 -> 0.66 cm at 5 %. Giving it
+            the lead-in's depth for frame 0's flying pixels too, or everywhere, did less (raw takes at 2 %: 0.42,
+            0.41 cm with larger regressions: 0.20 -> 0.66 cm on a bottle).
     """
 
     describe: StageConfig = StageConfig("given")
@@ -129,6 +136,7 @@ class PipelineConfig:
     flying_window: int = 5
     lead_in_s: float = 0.5
     symmetry_lead_in: bool = True
+    centroid_lead_in: bool = True
 
     def stages(self) -> dict[str, StageConfig]:
         """Stage name -> its config, in run order."""

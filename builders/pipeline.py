@@ -190,15 +190,16 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     with _stage(res, "motion", cfg):
         sel = object_pixels(depth[0], seg.mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
         pts0, rgb0 = object_cloud(clip, depth[0], sel)
-        rest = _rest_cloud(clip, cfg, cam.metric, lead_depth, depth[0], res.depth0, seg.mask)
-        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m, rest)
+        rest = _rest_depth(clip, cam.metric, lead_depth, depth[0], res.depth0, seg.mask)
+        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m,
+                                        _rest_cloud(clip, cfg, rest, seg.mask))
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
                                                               pts0, rgb0, shape))
         if fit.refuted:  # the motion showed the shape is no surface of revolution after all
             res.symmetry = replace(res.symmetry, quality="ok", axis=np.zeros(3), point=None, tight=None)
         if fit.motions is not None:
-            c0 = surface_centroid(depth[0], seg.mask, sel, clip.K)  # holes filled: the whole mask's surface
-            _fill_trajectory(res, fit.motions, c0, pts0, rgb0, cam.poses, cfg.n_points)
+            _fill_trajectory(res, fit.motions, _centroid(clip, cfg, depth[0], seg.mask, sel, rest), pts0, rgb0,
+                             cam.poses, cfg.n_points)
     if fit.motions is None:
         res.dropped = curate.Drop("track", fit.drop)
         return res
@@ -219,21 +220,24 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
 
 
 def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | None]:
-    """The clip's depth (T, H, W) metres, and its lead-in's where ``cfg.symmetry_lead_in`` can use it (else None)."""
+    """The clip's depth (T, H, W) metres, and its lead-in's where the symmetry mark or the centroid can use it.
+
+    ``cfg.symmetry_lead_in``, ``cfg.centroid_lead_in``; the lead-in's needs metric camera poses (else None).
+    """
     backend = _backend(cfg, "depth")
-    usable = (cfg.symmetry_lead_in and clip.lead_in_poses is not None and clip.lead_in.n_frames
+    usable = ((cfg.symmetry_lead_in or cfg.centroid_lead_in) and clip.lead_in_poses is not None and clip.lead_in.n_frames
               and cfg.camera.backend != "registration")  # metric poses only
     return backend.estimate(clip), backend.estimate(clip.lead_in) if usable else None
 
 
-def _rest_cloud(clip: Clip, cfg: PipelineConfig, metric: bool, lead_depth: np.ndarray | None, depth0: np.ndarray,
-                raw0: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
-    """(N, 3) first-frame object points from frame 0's depth fused with the lead-in's, or None without one.
+def _rest_depth(clip: Clip, metric: bool, lead_depth: np.ndarray | None, depth0: np.ndarray, raw0: np.ndarray,
+                mask: np.ndarray) -> np.ndarray | None:
+    """(H, W) metres: frame 0's depth of the object fused with the lead-in's, calibrated; None without a lead-in.
 
     The object is at rest in the lead-in while the head moves (:func:`~egotraj_builders.stages.clouds.fused_at_rest`,
     with the clip's metric camera poses). The estimates ``raw0`` (frame 0) and ``lead_depth`` have not been
     calibrated; the fused depth takes the calibration's own correction at each pixel (``depth0 / raw0``, its
-    median on the object where ``raw0`` has none), so that the points are in the scale of the first-frame cloud.
+    median on the object where ``raw0`` has none), so that it is in the scale of the first-frame cloud.
     """
     if lead_depth is None or not metric:
         return None
@@ -243,9 +247,33 @@ def _rest_cloud(clip: Clip, cfg: PipelineConfig, metric: bool, lead_depth: np.nd
     ok = mask & np.isfinite(ratio)
     if not ok.any():
         return None
-    fused = fused * np.where(np.isfinite(ratio), ratio, np.median(ratio[ok]))
-    sel = object_pixels(fused, mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
-    return object_cloud(clip, fused, sel)[0]
+    return fused * np.where(np.isfinite(ratio), ratio, np.median(ratio[ok]))
+
+
+def _rest_cloud(clip: Clip, cfg: PipelineConfig, rest: np.ndarray | None, mask: np.ndarray) -> np.ndarray | None:
+    """(N, 3) first-frame object points of the fused depth ``rest`` (:func:`_rest_depth`) for the symmetry mark.
+
+    None without it, or with ``cfg.symmetry_lead_in`` off.
+    """
+    if rest is None or not cfg.symmetry_lead_in:
+        return None
+    sel = object_pixels(rest, mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
+    return object_cloud(clip, rest, sel)[0]
+
+
+def _centroid(clip: Clip, cfg: PipelineConfig, depth0: np.ndarray, mask: np.ndarray, sel: np.ndarray,
+              rest: np.ndarray | None) -> np.ndarray:
+    """c0 (3,): the centroid of the surface that frame 0's whole mask shows (metres, first-frame camera).
+
+    :func:`~egotraj_builders.stages.clouds.surface_centroid` of the calibrated ``depth0`` and its measured
+    pixels ``sel``. With ``cfg.centroid_lead_in`` and the fused depth ``rest`` (:func:`_rest_depth`), a mask
+    pixel frame 0 has no depth for takes the lead-in's depth of the same point (the object at rest), and a
+    pixel still without one that of the nearest measured pixel.
+    """
+    if rest is not None and cfg.centroid_lead_in:
+        depth0 = np.where(np.isfinite(depth0) | ~mask, depth0, rest)
+        sel = object_pixels(depth0, mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
+    return surface_centroid(depth0, mask, sel, clip.K)
 
 
 def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float,

@@ -232,6 +232,27 @@ def test_the_lead_in_makes_the_objects_depth_metric_with_given_cameras(tmp_path)
     assert "object_scale" not in extract(clip.select(np.arange(3)), off).quality
 
 
+def test_the_centroid_takes_the_lead_ins_depth_where_frame_0_has_none(tmp_path):
+    """A hole in frame 0's depth over the object is filled with the lead-in's depth there, not its edge's."""
+    gt = write_clip(tmp_path, seed=2, config=CFG, lead_in_s=0.5, progress=False)
+    clip = read_clip(tmp_path)
+    inst = cv2.imread(str(sorted((tmp_path / "ground_truth" / "instances").glob("*.png"))[clip.lead_in.n_frames]),
+                      cv2.IMREAD_UNCHANGED)
+    v, u = np.nonzero(inst == gt["object_instance_id"])
+    depth = clip.depth.copy()
+    depth[0, v[u < np.median(u)], u[u < np.median(u)]] = np.nan  # half of the object without depth in frame 0
+    clip = replace(clip, depth=depth, T_world_camera=np.asarray(gt["camera_poses"]),
+                   lead_in=replace(clip.lead_in, T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
+
+    def first_error(**over):  # exact depth, kept as it is: half an object is too little for its own scale
+        res = extract(clip.select(np.arange(3)), load_config("egotraj", {"camera": "given", "calibrate": "none", **over}))
+        return np.linalg.norm(res.positions[0] - np.asarray(gt["positions"][0]))
+
+    filled, edge = first_error(), first_error(centroid_lead_in=False)
+    assert filled < 0.001 and edge > 3 * filled, (filled, edge)
+    assert first_error(camera="registration") > 3 * filled  # no metric poses: no lead-in depth
+
+
 def test_the_symmetry_mark_reads_the_depth_fused_over_the_lead_in(tmp_path, monkeypatch):
     """With metric cameras and a lead-in, the mark's cloud is frame 0's object fused at rest, in the cloud's scale."""
     import egotraj_builders.pipeline as pipeline
