@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 from egotraj_builders.stages.clouds import facing_normals, make_cloud
 from egotraj_builders.stages.photometric_plane import blurred_greys
-from egotraj_builders.stages.refinement import refine_step
+from egotraj_builders.stages.refinement import GrowingModel, refine_step
 from egotraj_builders.stages.rotation import robust_kabsch, step_start
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.track import Tracks, lift_tracks
@@ -98,23 +98,20 @@ class TrackedMotion:
     """Motion from tracked points, each step refined against the first frame's object cloud.
 
     Args:
-        motion_init: per-step fit: ``kabsch`` (3D tracks), ``pnp`` or ``joint`` (2D tracks + weak depth).
-        depth_rel_sigma: ``joint``: the relative depth error assumed.
+        motion_init, depth_rel_sigma: per-step fit: ``kabsch`` (3D tracks), ``pnp`` or ``joint`` (2D tracks + weak
+            depth, the relative depth error assumed ``depth_rel_sigma``).
         depth_window: > 1: tracked points and refinement targets read a k x k NaN-aware median of depth.
-        refine: refine each step by colored ICP against the first frame's object cloud.
-        refine_voxel: voxel (m) of the first-frame object cloud for the refinement.
-        refine_lambda: colored ICP's weight of geometry against colour (Open3D's default 0.968).
-        refine_max_dist: correspondence distance (m) of the refinement.
-        refine_max_rmse: a refinement is kept only if its inlier RMSE (m) is below this ...
-        refine_min_fitness: ... and its fitness (share of the source within ``refine_max_dist``) above this.
+        refine, refine_voxel: refine each step by colored ICP against the object's model (voxel, m).
+        refine_lambda, refine_max_dist: colored ICP's weight of geometry against colour (Open3D's default 0.968),
+            and its correspondence distance (m).
+        refine_max_rmse, refine_min_fitness: a refinement is kept only below this inlier RMSE (m), above this fitness.
         window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
-        glide_start: refine each step from a second start too, the motion continued at the last step's velocity
-            (at rest before step 1), and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape).
-            Where the tracks slide (along a knife) or are lost (a box shaken), their start can leave the
-            refinement in a wrong minimum it fits as tightly (diagnosis 1140-1159 at 2 %: 3.12 / 14.08° -> 2.56 /
-            6.77° GD obs; a lost box at exact depth 65.8° -> 0.3°). Off by default: held out, it also kept takes
-            and clips with lost tracks far off, which curation takes as pinned by a tight refinement (raw
-            1070-1079 at exact depth 2.00 / 10.77° -> 5.25 / 54.90°; clip 1100-1119 at 5 %, three more kept at 26°).
+        glide_start: refine each step from a second start too, the motion continued at the last step's velocity,
+            and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape). Off: held out, it kept
+            takes with lost tracks far off (raw 1070-1079 at exact depth 2.00 / 10.77° -> 5.25 / 54.90°).
+        grow_deg: the refinement's model grows by frame t's points each time the object has turned this much (°)
+            (:class:`~egotraj_builders.stages.refinement.GrowingModel`; None: frame 0's cloud). Tuning GD obs: raw
+            exact 1.13 / 5.18° -> 0.90 / 1.86°, 2 % a box turned 100° kept at 2.85°, clip list 2 % 1.41 -> 1.37°.
         symmetric_twist: for an object whose shape is a surface of revolution (``MotionInputs.symmetry``), where
             the turn about its axis comes from, the refinement keeping the rest (which its geometry fixes):
             ``photometric`` (default: the turn at which frame t's pixels of the whole revolved surface best
@@ -153,10 +150,8 @@ class TrackedMotion:
             depth tilts a thin object (a knife) in the refinement; its pixels do not. 1.5 was chosen on tuning
             seeds (knives at 2 %: 2.8° -> 1.7°; at exact depth 0.55° -> 0.50°); None: no fit. A sphere's
             rotation is fitted the same way, about its centre (15 tuning spheres at 2 %: GD 2.59° -> 1.72°).
-        consistency_px: the per-step consistency test between the 2D tracks and the refinement. A refinement
-            whose median reprojection error of the tracked points exceeds this (pixels) and twice that of the
-            tracks' own fit is refused: it slid along a direction the shape does not fix (a can turned about its
-            axis, where colored ICP's geometry pulls back towards the first frame). None (default): no test.
+        consistency_px: a refinement whose tracked points reproject worse than this (pixels) and twice the tracks'
+            own fit is refused (it slid where the shape does not fix it). None (default): no test.
     """
 
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
@@ -166,7 +161,7 @@ class TrackedMotion:
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
-                 consistency_px: float | None = None, refute_share: float | None = 0.05):
+                 consistency_px: float | None = None, refute_share: float | None = 0.05, grow_deg: float | None = 30.0):
         """Keep the parameters."""
         self.refute_share, self.twist_depth_ratio, self.consistency_px = refute_share, twist_depth_ratio, consistency_px
         self.pose_polish_ratio, self.symmetric_twist = pose_polish_ratio, symmetric_twist
@@ -175,7 +170,7 @@ class TrackedMotion:
         self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
         self.refine_max_dist, self.refine_max_rmse = refine_max_dist, refine_max_rmse
         self.refine_min_fitness, self.window_margin_px = refine_min_fitness, window_margin_px
-        self.glide_start = glide_start
+        self.glide_start, self.grow_deg = glide_start, grow_deg
 
     def fit(self, clip, x: MotionInputs) -> MotionFit:
         """Lift the tracks, fit every step, refine it; ``drop`` when fewer than 3 points have depth at t=0."""
@@ -212,6 +207,8 @@ class TrackedMotion:
         fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
         reproj, refused = np.full(T, np.nan), np.zeros(T)
         reproj[0], look = 0.0, _Look()
+        model = GrowingModel.of(source, x.mask, x.depth[0], clip.K, self.refine_voxel, 3 * self.refine_max_dist,
+                                self.grow_deg)  # None without a source or grow_deg
         for t in range(1, T):
             init = step_start(xyz, ok, x.tracks, M[t - 1], t, clip.K, x.poses[t], x.depth[t], self.motion_init,
                               self.depth_rel_sigma)
@@ -220,7 +217,10 @@ class TrackedMotion:
                 tracked = self.motion_init == "kabsch" and keep.sum() >= 3
                 M[t] = robust_kabsch(xyz[0, keep], xyz[t, keep])[0] if tracked else init
                 continue
-            M[t], fit_q[t], rmse_q[t], target = self._refine_from(clip, x, source, init, M[:t], t)
+            M[t], fit_q[t], rmse_q[t], target = self._refine_from(clip, x, model.cloud if model else source, init,
+                                                                  M[:t], t)
+            if model:
+                model.grow(M[t], fit_q[t], target, clip.rgb[t], x.poses[t])
             sel = ok[0] & x.tracks.visible[t]
             err = partial(reprojection_px, X0=xyz[0], uv=x.tracks.uv[t], sel=sel, K=clip.K, pose_t=x.poses[t])
             if fit_q[t] < self.refine_min_fitness or not rmse_q[t] <= self.refine_max_rmse:  # trust only a tight fit

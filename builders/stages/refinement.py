@@ -1,19 +1,102 @@
-"""Stage 4's refinement of one step: colored ICP of the first frame's object cloud onto frame t's depth.
+"""Stage 4's refinement of one step: colored ICP of the object's model onto frame t's depth.
 
 The targets are frame t's points in a window around where a start motion puts the object, carried into
 first-frame camera coordinates (OpenCV axes, metres) by the camera pose; the refinement itself is
 :func:`~egotraj_builders.stages.rotation.refine_against_first`. :class:`~egotraj_builders.stages.motion.TrackedMotion`
-runs it from one or two starts per step.
+runs it from one or two starts per step. The model is the first frame's object cloud, grown by the faces later
+frames show (:class:`GrowingModel`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-from egotraj_builders.stages.clouds import within
+from egotraj_builders.stages.clouds import make_cloud, within
 from egotraj_builders.stages.rotation import refine_against_first
 from egotraj_builders.stages.track import median_depth
 
-from egotraj_data.geometry import backproject_depth, project, transform_points
+from egotraj_data.geometry import backproject_depth, geodesic_angle, project, transform_points
+
+
+@dataclass
+class GrowingModel:
+    """The refinement's model of the object, in first-frame coordinates: the first frame's cloud, then grown.
+
+    Once a refinement fits with ``min_fitness`` or more and its motion has turned ``turn_deg`` (degrees) from the
+    motion of the last growth (the first frame's, at first), frame t's target points are carried back into
+    first-frame coordinates by that motion. They are added, with their colours, where the first frame allows them
+    to be the object: inside its mask (``mask0``), behind the surface it saw there (``depth0``, metres, less
+    ``margin``) by no more than the object's size (the diagonal of its first-frame points' extent), and within
+    ``reach`` (metres) of the model so far. The faces a turn brings into view were hidden behind that surface and
+    join the faces already modelled. The table beside the object and a hand over it lie outside the mask, and
+    what the carried-back view puts behind the object (the table behind a box turned 90°) is out of reach. A box
+    turned 100° (tuning raw take 0, exact depth) drifted to 20° off when fitted to frame 0's faces alone; with
+    the faces it turned into view, 2.1°. ``cloud``: the model as an Open3D cloud (``voxel``, normals within
+    ``normal_radius``, metres); ``K``: the pinhole intrinsics.
+    """
+
+    points: np.ndarray
+    colors: np.ndarray
+    cloud: object
+    voxel: float
+    normal_radius: float
+    mask0: np.ndarray
+    depth0: np.ndarray
+    K: np.ndarray
+    turn_deg: float = 30.0
+    margin: float = 0.005
+    reach: float = 0.01
+    min_fitness: float = 0.9
+    reference: np.ndarray | None = None
+    size: float = 0.0
+
+    @classmethod
+    def of(cls, source, mask0: np.ndarray, depth0: np.ndarray, K: np.ndarray, voxel: float, normal_radius: float,
+           turn_deg: float | None) -> GrowingModel | None:
+        """The model of the first frame's object cloud ``source`` (Open3D); None without one or ``turn_deg``."""
+        if source is None or not turn_deg:
+            return None
+        return cls(np.asarray(source.points), np.asarray(source.colors), source, voxel, normal_radius, mask0, depth0,
+                   K, turn_deg)
+
+    def __post_init__(self):
+        """The reference motion (the first frame's) and the object's size (metres) from the first frame's points."""
+        self.reference = np.eye(4) if self.reference is None else self.reference
+        self.size = float(np.linalg.norm(np.ptp(self.points, axis=0)))
+
+    def allowed(self, P: np.ndarray) -> np.ndarray:
+        """(N,) bool: which of ``P`` (N, 3; first-frame coordinates) the first frame allows to be the object."""
+        uv = project(P, self.K)  # NaN behind the camera
+        H, W = self.mask0.shape
+        with np.errstate(invalid="ignore"):
+            u, v = np.round(uv[:, 0]), np.round(uv[:, 1])
+            ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        ui, vi = u[ok].astype(int), v[ok].astype(int)
+        z0 = self.depth0[vi, ui]
+        z0 = np.where(np.isfinite(z0), z0, P[ok, 2])  # no depth there: only the mask says
+        out = np.zeros(len(P), bool)
+        out[ok] = self.mask0[vi, ui] & (P[ok, 2] >= z0 - self.margin) & (P[ok, 2] <= z0 + self.size)
+        return out & within(P, self.points, self.reach)
+
+    def grow(self, M: np.ndarray, fitness: float, target: np.ndarray, rgb_t: np.ndarray, pose_t: np.ndarray) -> None:
+        """Add frame t's ``target`` points (first-frame coordinates, refined motion ``M`` with ``fitness``), if due.
+
+        ``rgb_t``: frame t (H, W, 3) uint8; ``pose_t``: its ``T_first_from_t``.
+        """
+        turned = np.degrees(geodesic_angle(M[:3, :3], self.reference[:3, :3]))
+        if fitness < self.min_fitness or not len(target) or turned < self.turn_deg:
+            return
+        P = transform_points(np.linalg.inv(M), target)
+        inside = self.allowed(P)
+        if inside.sum() < 10:
+            return
+        uv = np.round(project(transform_points(np.linalg.inv(pose_t), target[inside]), self.K)).astype(int)
+        H, W = rgb_t.shape[:2]
+        rgb = rgb_t[np.clip(uv[:, 1], 0, H - 1), np.clip(uv[:, 0], 0, W - 1)].astype(np.float64) / 255.0
+        self.points, self.colors = np.concatenate([self.points, P[inside]]), np.concatenate([self.colors, rgb])
+        self.cloud = make_cloud(self.points, self.colors, voxel=self.voxel, normal_radius=self.normal_radius)
+        self.reference = M
 
 
 def target_window(points: np.ndarray, K: np.ndarray, pose_t: np.ndarray, size: tuple[int, int],
