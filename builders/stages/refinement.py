@@ -9,7 +9,7 @@ frames show (:class:`GrowingModel`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from egotraj_builders.stages.clouds import make_cloud, within
@@ -48,8 +48,8 @@ class GrowingModel:
     margin: float = 0.005
     reach: float = 0.01
     min_fitness: float = 0.9
-    reference: np.ndarray | None = None
-    size: float = 0.0
+    reference: np.ndarray = field(init=False)  # the motion at the last growth
+    size: float = field(init=False)  # metres, the first frame's points' extent (diagonal)
 
     @classmethod
     def of(cls, source, mask0: np.ndarray, depth0: np.ndarray, K: np.ndarray, voxel: float, normal_radius: float,
@@ -62,7 +62,7 @@ class GrowingModel:
 
     def __post_init__(self):
         """The reference motion (the first frame's) and the object's size (metres) from the first frame's points."""
-        self.reference = np.eye(4) if self.reference is None else self.reference
+        self.reference = np.eye(4)
         self.size = float(np.linalg.norm(np.ptp(self.points, axis=0)))
 
     def allowed(self, P: np.ndarray) -> np.ndarray:
