@@ -94,7 +94,7 @@ def attach_truth(clip, task: ClipTask, reader):
     from egotraj_builders.synthetic.sidecar import Sidecar
 
     sc = Sidecar(task.sidecar)
-    return replace(clip, truth=sc.truth(clip.frames, sc.action_near(task.timestamp), reader.rectifier(task).mask))
+    return replace(clip, truth=sc.truth(clip.frames, sc.action_near(task.timestamp), reader.rectifier(task)))
 
 
 def process_clip(task: ClipTask, reader, pcfg, cfg: BuildConfig) -> dict:

@@ -159,6 +159,31 @@ class Rectifier:
             return soft >= 0.5
         return cv2.remap(m, self.map_x, self.map_y, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
 
+    def depth(self, depth: np.ndarray, edge_rel: float = 0.02) -> np.ndarray:
+        """Rectify a depth map (metres along the optical axis, NaN where nothing was hit).
+
+        An output pixel whose four input neighbours all have depth, within ``edge_rel`` of the nearest of them,
+        takes their bilinear interpolation: on a surface, the depth of the pixel's own ray. Elsewhere (an
+        object's outline, beside a hole) it takes the nearest input pixel's depth, as :meth:`mask` does, so that
+        no depth is made up between two surfaces. The nearest pixel alone gives the depth of a ray up to half an
+        input pixel away: on a synthetic take's 448² fisheye, against the same scene rendered through the
+        pinhole, the objects' pixels are 1.1 mm off in the median (3.4 mm at the 90th percentile) that way and
+        0.004 mm (0.17 mm) this way (``tests/builders/readers/test_aria.py``).
+        """
+        d = np.asarray(depth, np.float64)
+        h, w = d.shape
+        x, y = self.map_x.astype(np.float64), self.map_y.astype(np.float64)
+        x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+        fx, fy = x - x0, y - y0
+        inside = (x0 >= 0) & (y0 >= 0) & (x0 + 1 < w) & (y0 + 1 < h)
+        x0, y0 = np.clip(x0, 0, w - 2), np.clip(y0, 0, h - 2)
+        c = np.stack([d[y0, x0], d[y0, x0 + 1], d[y0 + 1, x0], d[y0 + 1, x0 + 1]])
+        wt = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
+        with np.errstate(invalid="ignore"):
+            smooth = inside & np.all(np.isfinite(c), axis=0) & (np.ptp(c, axis=0) <= edge_rel * c.min(axis=0))
+            out = np.where(smooth, np.sum(wt * c, axis=0), self.mask(np.asarray(depth)))
+        return out.astype(np.asarray(depth).dtype)
+
     def box(self, box) -> tuple[float, float, float, float] | None:
         """Rectify a bounding box.
 

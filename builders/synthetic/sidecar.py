@@ -68,19 +68,20 @@ class Sidecar:
         """Ground-truth depth of video frames.
 
         (T, H, W) float32 metres of video frames ``frames``, NaN where nothing was hit, in the raw images'
-        pixels or, with ``rectify`` (a map of raw images to a clip's, nearest neighbour), in the clip's.
+        pixels or, with ``rectify`` (the reader's :class:`~egotraj_builders.readers.aria.Rectifier` of raw images
+        to a clip's), in the clip's (:meth:`~egotraj_builders.readers.aria.Rectifier.depth`).
         """
         from egotraj_builders.clip_dir import read_depth_file
 
         maps = [read_depth_file(self.root / "depth" / f"{i:06d}.png") for i in frames]
-        return np.stack([rectify(m) if rectify else m for m in maps])
+        return np.stack([rectify.depth(m) if rectify else m for m in maps])
 
     def instance_maps(self, frames, rectify=None) -> np.ndarray:
         """(T, H, W) uint8 instance ids of video frames ``frames`` (raw pixels, or the clip's with ``rectify``)."""
         import cv2
 
         maps = [cv2.imread(str(self.root / "instances" / f"{i:06d}.png"), cv2.IMREAD_UNCHANGED) for i in frames]
-        return np.stack([rectify(m) if rectify else m for m in maps])
+        return np.stack([rectify.mask(m) if rectify else m for m in maps])
 
     def action_near(self, timestamp: float) -> dict:
         """The generated action whose timestamp is closest to ``timestamp`` (seconds)."""
@@ -89,8 +90,8 @@ class Sidecar:
     def truth(self, frames, action: dict, rectify=None) -> Truth:
         """The :class:`~egotraj_builders.clip.Truth` of video frames ``frames`` for ``action``.
 
-        ``rectify``: the reader's nearest-neighbour map from raw images to the clip's (its rectifier), or None
-        when the raw images are the clip's.
+        ``rectify``: the reader's :class:`~egotraj_builders.readers.aria.Rectifier` from raw images to the
+        clip's, or None when the raw images are the clip's.
         """
         hand = self.instances.get("hand", {}).get("instance_id")
         return Truth(depth=self.depth(frames, rectify), instances=self.instance_maps(frames, rectify),

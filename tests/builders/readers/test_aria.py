@@ -53,3 +53,32 @@ def test_scaled_parameters_match_a_resized_image():
     np.testing.assert_allclose((full + 0.5) * 448 / 1408 - 0.5, small, atol=1e-9)
     mx, my = undistort_maps(PARAMS, (8, 6), 100.0, (3.5, 2.5))
     assert mx.shape == (6, 8) and mx.dtype == np.float32
+
+
+def test_rectified_depth_is_the_depth_of_the_pixels_own_ray():
+    """A synthetic take's fisheye depth rectified, against the same scene rendered through the clip's pinhole."""
+    from egotraj_builders.readers.aria import Rectifier
+    from egotraj_builders.synthetic import aria_device as aria
+    from egotraj_builders.synthetic.render import Renderer
+    from egotraj_builders.synthetic.world import TakeConfig, sample_take
+
+    size = 448  # the benchmarks' raw takes
+    take = sample_take(3, TakeConfig(width=size, height=size, supersample=1))
+    sensor = aria.sensor_poses(take.camera)[0]
+    fish = take.render(0, Renderer(np.eye(3), size, size, ss=1, fisheye=aria.rgb_params(size)), sensor).depth
+    rect = Rectifier(aria.rgb_params(size), (size, size), upright=True)
+    frame = take.render(0, Renderer(rect.K, size, size, ss=1), sensor @ rect.camera_from_sensor())
+    fish, pin = np.where(fish > 0, fish, np.nan), np.where(frame.depth > 0, frame.depth, np.nan)
+    nearest, smooth = rect.mask(fish), rect.depth(fish)
+    # inside a surface: the pinhole pixel and its 8 neighbours see one body
+    ids = np.lib.stride_tricks.sliding_window_view(np.pad(frame.instance.astype(int), 1, constant_values=-1), (3, 3))
+    inner = np.all(ids == frame.instance[..., None, None], axis=(2, 3)) & np.isfinite(pin)
+    assert inner.mean() > 0.5
+    err_nearest, err_smooth = np.abs(nearest - pin)[inner], np.abs(smooth - pin)[inner]
+    assert np.median(err_nearest) > 1e-3  # metres: the nearest fisheye pixel's ray is another one
+    assert np.median(err_smooth) < 0.05 * np.median(err_nearest)
+    assert np.percentile(err_smooth, 90) < 0.1 * np.percentile(err_nearest, 90)
+    # never a blend of two surfaces: within 2 % of the nearest pixel's depth everywhere, outlines included
+    both = np.isfinite(nearest)
+    assert np.all(np.isfinite(smooth) == both)
+    assert np.all(np.abs(smooth - nearest)[both] <= 0.02 * nearest[both] + 1e-6)
