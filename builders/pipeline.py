@@ -206,17 +206,25 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
     res.quality = {"reg_fitness": cam.fitness, "reg_rmse": cam.rmse, "camera_source": cam.source,
                    "track_kept": fit.track_kept, **fit.quality}
     _calibration_quality(res)
+    res.dropped = _curate(res, cfg, fit, cam.fitness, depth[0], pts0)
+    return res
+
+
+def _curate(res: Extraction, cfg: PipelineConfig, fit, reg_fitness: np.ndarray, depth0: np.ndarray,
+            pts0: np.ndarray) -> curate.Drop | None:
+    """Curation of an extraction whose motion was fitted (``fit``: the motion stage's MotionFit).
+
+    Records ``quality["plane_share"]`` where the calibration found the support plane. ``depth0``: frame 0's
+    calibrated depth (metres); ``pts0``: its object points (first-frame camera).
+    """
     plane = getattr(res.calibration, "plane", None)
     if plane is not None:  # where the object lies on the table, the table's points fit it in many poses
         res.quality["plane_share"] = curate.plane_share(pts0, fit.motions, plane, cfg.curate.plane_contact_m)
-    res.dropped = curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=seg.mask,
-                               track_kept=fit.track_kept, n_points=fit.n_points, reg_fitness=cam.fitness,
-                               cfg=cfg.curate, refine_fitness=fit.support,
-                               plane_share=res.quality.get("plane_share"),
-                               pose_disagreement=res.quality.get("pose_disagreement_deg"),
-                               inner_pixels=None if cfg.curate.min_inner_pixels is None
-                               else inner_pixels_at(depth[0], seg.mask))
-    return res
+    return curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=res.mask, track_kept=fit.track_kept,
+                        n_points=fit.n_points, reg_fitness=reg_fitness, cfg=cfg.curate, refine_fitness=fit.support,
+                        plane_share=res.quality.get("plane_share"),
+                        pose_disagreement=res.quality.get("pose_disagreement_deg"),
+                        inner_pixels=None if cfg.curate.min_inner_pixels is None else inner_pixels_at(depth0, res.mask))
 
 
 def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | None]:

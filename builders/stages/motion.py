@@ -102,13 +102,14 @@ class TrackedMotion:
             depth, the relative depth error assumed ``depth_rel_sigma``).
         depth_window: > 1: tracked points and refinement targets read a k x k NaN-aware median of depth.
         refine, refine_voxel: refine each step by colored ICP against the object's model (voxel, m).
-        refine_lambda, refine_max_dist: colored ICP's weight of geometry against colour (Open3D's default 0.968),
-            and its correspondence distance (m).
+        refine_lambda, refine_max_dist: colored ICP's weight of geometry against colour, for an object and a sphere
+            (a number: both; a face's shading changes as it turns and pulls the colour, which alone holds a sphere's
+            rotation: 0.99 and Open3D's 0.968), and its correspondence distance (m).
         refine_max_rmse, refine_min_fitness: a refinement is kept only below this inlier RMSE (m), above this fitness.
         window_margin_px: margin (pixels) around the predicted object of the window the targets come from.
         glide_start: refine each step from a second start too, the motion continued at the last step's velocity,
-            and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape). Off: held out, it kept
-            takes with lost tracks far off (raw 1070-1079 at exact depth 2.00 / 10.77° -> 5.25 / 54.90°).
+            and keep the tighter fit (:meth:`_refine_from`; not for a symmetric shape). Off: it kept held-out takes
+            with lost tracks far off (raw 1070-1079, exact depth: 2.00 / 10.77° -> 5.25 / 54.90°).
         grow_deg: the refinement's model grows by frame t's points each time the object has turned this much (°)
             (:class:`~egotraj_builders.stages.refinement.GrowingModel`; None: frame 0's cloud). Tuning GD obs: raw
             exact 1.13 / 5.18° -> 0.90 / 1.86°, 2 % a box turned 100° kept at 2.85°, clip list 2 % 1.41 -> 1.37°.
@@ -155,8 +156,8 @@ class TrackedMotion:
     """
 
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
-                 depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003,
-                 refine_lambda: float = 0.968, refine_max_dist: float = 0.01, refine_max_rmse: float = 1.0,
+                 depth_window: int = 1, refine: bool = True, refine_voxel: float = 0.003, refine_max_dist: float = 0.01,
+                 refine_lambda: float | tuple[float, float] = (0.99, 0.968), refine_max_rmse: float = 1.0,
                  refine_min_fitness: float = 0.3, window_margin_px: int = 15, glide_start: bool = False,
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
@@ -167,10 +168,10 @@ class TrackedMotion:
         self.pose_polish_ratio, self.symmetric_twist = pose_polish_ratio, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
         self.motion_init, self.depth_rel_sigma, self.depth_window = motion_init, depth_rel_sigma, depth_window
-        self.refine, self.refine_voxel, self.refine_lambda = refine, refine_voxel, refine_lambda
-        self.refine_max_dist, self.refine_max_rmse = refine_max_dist, refine_max_rmse
-        self.refine_min_fitness, self.window_margin_px = refine_min_fitness, window_margin_px
-        self.glide_start, self.grow_deg = glide_start, grow_deg
+        self.refine_lambda = tuple(refine_lambda) if isinstance(refine_lambda, (tuple, list)) else (refine_lambda,) * 2
+        self.refine, self.refine_voxel, self.refine_max_dist = refine, refine_voxel, refine_max_dist
+        self.refine_max_rmse, self.refine_min_fitness = refine_max_rmse, refine_min_fitness
+        self.window_margin_px, self.glide_start, self.grow_deg = window_margin_px, glide_start, grow_deg
 
     def fit(self, clip, x: MotionInputs) -> MotionFit:
         """Lift the tracks, fit every step, refine it; ``drop`` when fewer than 3 points have depth at t=0."""
@@ -376,13 +377,12 @@ class TrackedMotion:
         return partial(depth_residual, points=look.source[0], normals=look.source[1], target=cKDTree(target),
                        pose=pose_t, max_dist=self.refine_max_dist)
 
-    def _refine(self, clip, x: MotionInputs, source, init: np.ndarray,
-                t: int) -> tuple[np.ndarray, float, float, np.ndarray]:
-        """Step t refined from the start ``init`` (:func:`~egotraj_builders.stages.refinement.refine_step`)."""
-        return refine_step(source, init, clip.K, clip.rgb[t], x.depth[t], x.poses[t],
+    def _refine(self, clip, x: MotionInputs, source, M0, t: int) -> tuple[np.ndarray, float, float, np.ndarray]:
+        """Step t refined from the start motion ``M0`` (:func:`~egotraj_builders.stages.refinement.refine_step`)."""
+        return refine_step(source, M0, clip.K, clip.rgb[t], x.depth[t], x.poses[t],
                            None if x.dynamic is None else x.dynamic[t], max_dist=self.refine_max_dist,
-                           lambda_geometric=self.refine_lambda, margin_px=self.window_margin_px,
-                           depth_window=self.depth_window)
+                           lambda_geometric=self.refine_lambda[getattr(x.symmetry, "quality", "ok") == "spherical"],
+                           margin_px=self.window_margin_px, depth_window=self.depth_window)
 
     def _refine_from(self, clip, x: MotionInputs, source, init: np.ndarray, kept: np.ndarray,
                      t: int) -> tuple[np.ndarray, float, float, np.ndarray]:

@@ -123,6 +123,37 @@ def _box_frames(truth: np.ndarray):
     return out
 
 
+def test_the_refinement_weighs_colour_little_since_a_turned_face_is_shaded_otherwise(monkeypatch):
+    """A textured box turned 40° under the renderer's light: its faces' shading changes, and colour pulls the fit."""
+    from egotraj_builders.stages import motion
+    from egotraj_builders.stages.clouds import make_cloud
+    from egotraj_builders.stages.refinement import refine_step
+
+    from egotraj_data.geometry import backproject_depth
+
+    centre = np.array([0.0, 0.02, 0.45])
+    truth = se3(np.eye(3), [0.005, 0.0, 0.0]) @ _turn(40.0, centre)
+    (f0, f1) = _box_frames(truth)
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    source = make_cloud(pts[valid & f0[2]], f0[0][valid & f0[2]] / 255.0, voxel=0.003, normal_radius=0.03)
+
+    def err(lam: float) -> float:
+        M = refine_step(source, _turn(2.0, centre) @ truth, K, f1[0], f1[1], np.eye(4), max_dist=0.01,
+                        lambda_geometric=lam, margin_px=15)[0]
+        return float(np.degrees(Rotation.from_matrix(M[:3, :3] @ truth[:3, :3].T).magnitude()))
+
+    weights = TrackedMotion().refine_lambda
+    assert err(weights[0]) < 0.6 * err(0.968) and err(0.968) > 0.5  # Open3D's default weight
+    assert err(1.0) < 0.1  # geometry alone: the box's faces pin it
+    seen = []  # a sphere keeps the second weight: colour alone holds its rotation
+    monkeypatch.setattr(motion, "refine_step", lambda *a, **kw: seen.append(kw["lambda_geometric"]))
+    for quality in ("ok", "axis_symmetric", "spherical"):
+        x = SimpleNamespace(depth=np.zeros((2, 1, 1)), poses=np.tile(np.eye(4), (2, 1, 1)), dynamic=None,
+                            symmetry=SimpleNamespace(quality=quality))
+        TrackedMotion()._refine(SimpleNamespace(K=K, rgb=np.zeros((2, 1, 1, 3))), x, None, np.eye(4), 1)
+    assert seen == [weights[0], weights[0], weights[1]] and weights[1] < weights[0]
+
+
 @pytest.mark.parametrize("start_err_deg", [0.0, 3.0])
 def test_a_pose_the_pixels_contradict_is_replaced_by_their_fit(start_err_deg):
     from egotraj_builders.stages.clouds import make_cloud
