@@ -145,10 +145,10 @@ class Rectifier:
         return cv2.remap(image, self.map_x, self.map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
 
     def mask(self, mask: np.ndarray) -> np.ndarray:
-        """Rectify a mask, label image or depth map.
+        """Rectify a mask or label image (a depth map: :meth:`depth`, which calls this at edges).
 
         A rectified mask: boolean masks are interpolated and thresholded at 0.5 (the edge keeps its sub-pixel
-        place), labels and depth maps are taken from the nearest pixel (values stay values).
+        place), labels and other values are taken from the nearest pixel (values stay values).
         """
         import cv2
 
@@ -170,7 +170,8 @@ class Rectifier:
         pinhole, the objects' pixels are 1.1 mm off in the median (3.4 mm at the 90th percentile) that way and
         0.004 mm (0.17 mm) this way (``tests/builders/readers/test_aria.py``).
         """
-        d = np.asarray(depth, np.float64)
+        src = np.asarray(depth)
+        d = src.astype(np.float64)
         h, w = d.shape
         x, y = self.map_x.astype(np.float64), self.map_y.astype(np.float64)
         x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
@@ -181,8 +182,8 @@ class Rectifier:
         wt = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy])
         with np.errstate(invalid="ignore"):
             smooth = inside & np.all(np.isfinite(c), axis=0) & (np.ptp(c, axis=0) <= edge_rel * c.min(axis=0))
-            out = np.where(smooth, np.sum(wt * c, axis=0), self.mask(np.asarray(depth)))
-        return out.astype(np.asarray(depth).dtype)
+            out = np.where(smooth, np.sum(wt * c, axis=0), self.mask(src))
+        return out.astype(src.dtype)
 
     def box(self, box) -> tuple[float, float, float, float] | None:
         """Rectify a bounding box.
