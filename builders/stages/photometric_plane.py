@@ -135,7 +135,7 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
                       blurs: tuple[float, ...] = (2.0, 1.0), iters: int = 10, band: float = 0.02,
                       edge_px: int = 6, min_pixels: int = 2000, max_change: float = 0.1,
                       max_rel_sd: float = 0.005, max_disagreement: float | None = 0.015,
-                      noise_band: float | None = 3.0, depth_roughness: float = 0.0,
+                      noise_band: float | None = 3.0, depth_roughness: float = 0.0, both_references: bool = True,
                       ) -> tuple[tuple[np.ndarray, float] | None, dict]:
     """The support plane in metric units, from the images and metric camera poses.
 
@@ -172,6 +172,12 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
     uncompressed frames of the same take gave 0.5 %. An error of the reference frame's shifts all of
     its comparisons alike, so two references tell it: on the 24 tuning takes they agreed within 1.4 %
     (exact depth and 2 %); on four diagnosis clips they disagreed by 2.6-18 %, where the plane was 0.3-8.7 % off.
+    Within that limit the two references still err largely independently (their errors correlate 0.2-0.25 on
+    the tuning takes), so the plane returned is their mean (``both_references``; in ``m``, the inverse depth
+    along every ray). The plane's error at the object against the true table, RMS (worst) over the tuning
+    takes' runs: exact depth 0.35 % (0.97 %) from frame 0 alone -> 0.30 % (0.61 %); 2 % depth error 0.39 %
+    (1.03 %) -> 0.37 % (0.83 %). Three and five references spread over the frames gave 0.28 % and 0.29 % at
+    exact depth, 0.35 % and 0.39 % at 2 %, for one and three more fits: a common error of about 0.3 % is left.
 
     Assumptions: a textured, roughly Lambertian support surface (a gain and bias per frame absorb
     exposure changes), rectified pinhole frames (``K``), global shutter. A texture-less or glossy table
@@ -194,20 +200,22 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         max_change: largest accepted relative change of the plane's distance at the object.
         max_rel_sd: largest accepted relative standard error of ``d``.
         max_disagreement: largest accepted relative difference of the two references' plane depth at the object.
+        both_references: return the mean of the two references' planes (False: frame 0's alone, as before stop 43).
         noise_band: the widened band in units of ``depth_roughness`` (None: ``band`` alone).
         depth_roughness: how far the depth bends the table beside the object (relative; 0: exactly flat; NaN:
             unknown, ``band`` alone).
 
     Returns:
         ``((n, d) or None, report)``; the report has ``pixels``, ``frames``, ``rel_sd``, ``change``,
-        ``disagreement`` (NaN when not checked) and ``band`` (the one used).
+        ``disagreement`` (NaN when not checked), ``band`` (the one used) and ``references`` (how many planes the
+        result averages).
     """
     n, d = np.asarray(plane[0], float), float(plane[1])
     if d < 0:
         n, d = -n, -d
     T = len(depth)
     report = {"pixels": 0, "frames": 0, "rel_sd": float("nan"), "change": float("nan"), "disagreement": float("nan"),
-              "band": float(band)}
+              "band": float(band), "references": 0}
     if T < 2:
         return None, report
     frames = list(range(frame_step, T, frame_step)) or [T - 1]
@@ -221,14 +229,21 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         return None, report
     m, A, wrss, used, n_px = fit
     (n_new, d_new), rel_sd, change = _fit_uncertainty(m, A, wrss, used, (n, d), moving[0], K)
-    report.update(pixels=n_px, frames=len(frames), rel_sd=float(rel_sd), change=float(change))
+    report.update(pixels=n_px, frames=len(frames), rel_sd=float(rel_sd), change=float(change), references=1)
     if not (np.isfinite(change) and abs(change) <= max_change and report["rel_sd"] <= max_rel_sd):
         return None, report
-    if max_disagreement is not None:
-        report["disagreement"] = _reverse_disagreement(images, K, poses, (n, d), (n_new, d_new), depth, moving,
-                                                       [0, *frames], opts)
-        if not report["disagreement"] <= max_disagreement:
-            return None, report
+    if max_disagreement is None and not both_references:
+        return (n_new, float(d_new)), report
+    m_rev = _reverse_fit(images, K, poses, (n, d), depth, moving, [0, *frames], opts)
+    ray = _object_ray(moving[0], K)
+    z_fwd = d_new / (ray @ n_new)
+    report["disagreement"] = float("inf") if m_rev is None else float(abs(1.0 / (ray @ m_rev) - z_fwd) / z_fwd)
+    if max_disagreement is not None and not report["disagreement"] <= max_disagreement:
+        return None, report
+    if both_references and m_rev is not None:
+        m = 0.5 * (m + m_rev)
+        n_new, d_new = m / np.linalg.norm(m), 1.0 / np.linalg.norm(m)
+        report.update(change=float((d_new / (ray @ n_new)) / (d / (ray @ n)) - 1), references=2)
     return (n_new, float(d_new)), report
 
 
@@ -274,10 +289,10 @@ def _fit_plane(images, K, poses, plane, depth, moving, used_frames: list[int], *
     return m, A, wrss, used, len(r)
 
 
-def _reverse_disagreement(images, K, poses, start, fitted, depth, moving, used_frames: list[int], opts: dict) -> float:
-    """Relative difference at the object between ``fitted`` and the same fit from the last used frame.
+def _reverse_fit(images, K, poses, start, depth, moving, used_frames: list[int], opts: dict) -> np.ndarray | None:
+    """``m`` (first-frame coordinates, ``m·X = 1``) of the fit with the last used frame as the reference.
 
-    ``start`` and ``fitted`` are ``(n, d)`` planes in first-frame coordinates; inf when the reverse fit fails.
+    ``start``: the ``(n, d)`` plane the fit starts from, in first-frame coordinates; None when the fit fails.
     """
     last = used_frames[-1]
     T_first_last = poses[last]
@@ -286,12 +301,9 @@ def _reverse_disagreement(images, K, poses, start, fitted, depth, moving, used_f
     fit = _fit_plane(images, K, np.linalg.inv(T_first_last) @ poses, plane_in_camera(start, T_first_last), depth,
                      moving, rev, **opts)
     if fit is None:
-        return float("inf")
+        return None
     m_rev = R @ fit[0]  # m·X_last = 1  ->  (R m)·X_first = 1 + (R m)·t
-    m_rev = m_rev / (1 + m_rev @ t)
-    ray = _object_ray(moving[0], K)
-    z_fwd, z_rev = fitted[1] / (ray @ fitted[0]), 1.0 / (ray @ m_rev)
-    return float(abs(z_rev - z_fwd) / z_fwd)
+    return m_rev / (1 + m_rev @ t)
 
 
 def _object_ray(moving0: np.ndarray, K: np.ndarray) -> np.ndarray:

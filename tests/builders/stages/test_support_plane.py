@@ -327,13 +327,34 @@ def test_a_displaced_reference_frame_is_not_read_as_the_planes_distance():
     plane = support_plane(exact[0].astype(np.float32), K, moving[0])
     kw = dict(frame_step=1, min_pixels=500)
     blind, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, max_disagreement=None,
-                                      **kw)
+                                      both_references=False, **kw)
     assert blind is not None and abs(report["change"]) > 0.03, report  # 3 % off with a tiny standard error
     metric, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, **kw)
     assert metric is None and report["disagreement"] > 0.015, report
     images[0] = textured_table(poses[:1])[1][0]  # the same frames, frame 0 in place: the two references agree
     metric, report = photometric_plane(images, K, poses, plane, exact.astype(np.float32), moving, **kw)
     assert metric is not None and report["disagreement"] < 0.002, report
+
+
+def test_the_plane_is_the_mean_of_both_references_whose_errors_are_independent():
+    from egotraj_builders.stages.photometric_plane import photometric_plane
+    from egotraj_builders.stages.support_plane import support_plane
+
+    poses = walk(17, [0.03, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    moving = np.zeros(exact.shape, bool)
+    moving[:, 85:105, 60:80] = True
+    plane = support_plane(exact[0].astype(np.float32), K, moving[0])
+    rng, kw, depth = np.random.default_rng(0), dict(frame_step=4, min_pixels=500), exact.astype(np.float32)
+    alone, both = [], []
+    for _ in range(6):  # a codec displaces every frame a little, each its own way
+        coded = np.stack([shifted(im, *rng.normal(0.0, 0.03, 2)) for im in images])
+        alone.append(photometric_plane(coded, K, poses, plane, depth, moving, both_references=False, **kw)[1]["change"])
+        _, report = photometric_plane(coded, K, poses, plane, depth, moving, **kw)
+        assert report["references"] == 2, report
+        both.append(report["change"])
+    rms = [float(np.sqrt(np.mean(np.square(c)))) for c in (alone, both)]
+    assert rms[1] < 0.8 * rms[0], rms  # 0.87 % -> 0.61 %: frame 0's displacement shifts only one of the two
 
 
 def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
