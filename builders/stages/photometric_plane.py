@@ -236,14 +236,14 @@ def photometric_plane(images: np.ndarray, K: np.ndarray, poses: np.ndarray, plan
         return (n_new, float(d_new)), report
     m_rev = _reverse_fit(images, K, poses, (n, d), depth, moving, [0, *frames], opts)
     ray = _object_ray(moving[0], K)
-    z_fwd = d_new / (ray @ n_new)
-    report["disagreement"] = float("inf") if m_rev is None else float(abs(1.0 / (ray @ m_rev) - z_fwd) / z_fwd)
+    z_fwd = _depth_on_ray(ray, m)
+    report["disagreement"] = float("inf") if m_rev is None else abs(_depth_on_ray(ray, m_rev) - z_fwd) / z_fwd
     if max_disagreement is not None and not report["disagreement"] <= max_disagreement:
         return None, report
     if both_references and m_rev is not None:
         m = 0.5 * (m + m_rev)
         n_new, d_new = m / np.linalg.norm(m), 1.0 / np.linalg.norm(m)
-        report.update(change=float((d_new / (ray @ n_new)) / (d / (ray @ n)) - 1), references=2)
+        report.update(change=_depth_on_ray(ray, m) / _depth_on_ray(ray, n / d) - 1, references=2)
     return (n_new, float(d_new)), report
 
 
@@ -306,6 +306,11 @@ def _reverse_fit(images, K, poses, start, depth, moving, used_frames: list[int],
     return m_rev / (1 + m_rev @ t)
 
 
+def _depth_on_ray(ray: np.ndarray, m: np.ndarray) -> float:
+    """Depth (metres, z) where the plane ``m·X = 1`` (``m = n / d``, same coordinates) meets ``ray`` (z = 1)."""
+    return float(1.0 / (ray @ m))
+
+
 def _object_ray(moving0: np.ndarray, K: np.ndarray) -> np.ndarray:
     """The ray (z = 1, first-frame camera) through the object's mean pixel, or the image centre without one."""
     H, W = moving0.shape
@@ -347,5 +352,5 @@ def _fit_uncertainty(m, A, wrss: float, used: int, start: tuple[np.ndarray, floa
         ok = np.isfinite(A).all() and np.linalg.cond(A) < 1e12
         var = float(grad @ np.linalg.inv(A) @ grad) * wrss / max(used - 3, 1) if ok else np.inf
         rel_sd = np.sqrt(var) / d_new if np.isfinite(var) and var >= 0 else np.inf
-        change = (d_new / (ray @ n_new)) / (d / (ray @ n)) - 1
+        change = _depth_on_ray(ray, m) / _depth_on_ray(ray, n / d) - 1
     return (n_new, d_new), rel_sd, change
