@@ -37,8 +37,12 @@ class StageError(EgoTrajError, RuntimeError):
 
     def __init__(self, stage: str, message: str):
         """``stage``: the failing stage's name."""
-        self.stage = stage
+        self.stage, self.message = stage, message
         super().__init__(f"{stage}: {message}")
+
+    def __reduce__(self):
+        """Pickle by the constructor's arguments: an error raised in a worker process reaches the caller whole."""
+        return type(self), (self.stage, self.message), self.__dict__
 
 
 @dataclass

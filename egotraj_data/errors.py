@@ -20,6 +20,15 @@ class SchemaError(EgoTrajError, ValueError):
         lines = "; ".join(f"field '{f}': {m}" for f, m in self.problems)
         super().__init__(f"{head}{len(self.problems)} schema problem(s): {lines}")
 
+    def __reduce__(self):
+        """Pickle by the constructor's arguments: an error raised in a worker process reaches the caller whole."""
+        return _schema_error, (self.problems, self.where), self.__dict__
+
+
+def _schema_error(problems, where):
+    """:class:`SchemaError` from its pickled arguments (``where`` is keyword-only)."""
+    return SchemaError(problems, where=where)
+
 
 class ConventionError(EgoTrajError, ValueError):
     """An array does not follow the declared convention (shape, frame, quaternion order)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import shutil
 from dataclasses import replace
 
@@ -177,6 +178,8 @@ def test_a_failing_stage_is_named(clip_dir):
     with pytest.raises(StageError, match=r"^camera \(given\): .*needs camera poses") as e:
         extract(read_clip(clip_dir), load_config("egotraj", {"camera": "given"}))
     assert e.value.stage == "camera (given)"
+    back = pickle.loads(pickle.dumps(e.value))  # as a process pool returns it: whole, not a BrokenProcessPool
+    assert type(back) is StageError and back.stage == e.value.stage and str(back) == str(e.value)
 
 
 def test_a_can_turned_about_its_axis_is_marked_and_its_turn_taken_from_the_images(tmp_path):

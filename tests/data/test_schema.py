@@ -1,4 +1,5 @@
 import json
+import pickle
 
 import numpy as np
 import pytest
@@ -31,6 +32,8 @@ def test_validator_gathers_every_problem(record_factory):
     fields = [f for f, _ in e.value.problems]
     assert set(fields) == {"verb", "source", "fx", "bogus"}
     assert "one of ['egoexo4d', 'hot3d', 'synthetic']" in str(e.value)
+    back = pickle.loads(pickle.dumps(e.value))  # as a process pool returns it: whole, not a BrokenProcessPool
+    assert type(back) is SchemaError and back.problems == e.value.problems and str(back) == str(e.value)
 
 
 def test_symbolic_dimensions_must_agree(record_factory):
