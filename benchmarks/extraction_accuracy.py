@@ -151,6 +151,7 @@ def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
     sc = res.quality.get("object_scale") or {}
     plane = res.quality.get("photometric_plane") or {}
     row = {"seed": seed, "verb": gt["verb"], "object_scale": sc.get("scale"), "object_scale_reason": sc.get("reason"),
+           "object_scale_weight": sc.get("weight"),
            "depth_scale": res.quality.get("depth_scale"), "plane_disagreement": plane.get("disagreement"),
            "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")), "s_per_frame": seconds / n_frames,
            "n_frames": n_frames, "kept": res.positions is not None and res.dropped is None,

@@ -22,10 +22,10 @@ class SupportPlaneCalibration:
     fractions). ``lead_in_scale``: measure the object's own depth scale in the lead-in
     (:func:`~egotraj_builders.stages.object_scale.object_scale`, with the keyword arguments ``object_scale``),
     where the poses are metric and the clip has a lead-in with camera poses; every frame's depth is then
-    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field`. The object's halves may
-    disagree by as much as the depth bends the table beside it
+    multiplied by :func:`~egotraj_builders.stages.object_scale.correction_field`. The fit is weighed against the
+    plane's calibration by its errors and the depth's roughness beside the object
     (:func:`~egotraj_builders.stages.support_plane.plane_roughness`, passed as ``depth_roughness``; without a
-    support plane, by any amount). ``object_scale_spread``: how far
+    support plane, or with ``object_scale: {prior_sd: null}``, its tests refuse it). ``object_scale_spread``: how far
     the factor reaches from the object, in object radii (σ of its fall-off; None: everywhere). 3 (1 until stop
     32): a lifted or pushed object keeps the scale it was measured with over the few radii it moves, so the
     rigid fit does not compare a frame-0 shape with a rescaled one (tuning sets, GD obs at 2 % / exact: clip

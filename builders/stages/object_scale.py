@@ -29,7 +29,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
                  min_pixels: int = 100, min_frames: int = 3, min_baseline: float = 0.005, max_change: float = 0.3,
                  max_rel_sd: float = 0.004, max_offset_change: float | None = 0.015,
                  split_halves: bool = True, depth_roughness: float = 0.0,
-                 self_occlusion: bool = True) -> tuple[float | None, dict]:
+                 self_occlusion: bool = True, prior_sd: float | None = 0.004) -> tuple[float | None, dict]:
     """The factor ``s`` that makes the object's first-frame depth metric, from frames where it is at rest.
 
     Frame 0 of ``images`` is the first frame of the action (where ``depth0`` and ``mask0`` are); frames 1..
@@ -75,6 +75,18 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     of that frame (:func:`self_hidden`, with a margin of three times ``depth_roughness``, at least 5 %): a
     bowl's near rim covers part of its inside as the head moves.
 
+    Weighed (``prior_sd``, the default since stop 44, where the depth's roughness is known): the standard error,
+    the halves' test and frame 0's shift no longer refuse the fit, they are its error (in quadrature,
+    ``measured_sd``), and the result is the fit weighed against the support plane's calibration (``s = 1``),
+    whose error at the object is ``prior_sd`` (the plane's own, 0.37 % RMS on the tuning takes' MP4s at 2 %) and
+    the depth's roughness in quadrature: their precision-weighted mean, under a Huber prior so that a sure fit far
+    from 1 is kept nearly whole (:func:`_weighed`). On video few fits passed all three tests (7 of 22 tuning runs
+    at 2 %), so the object's error relative to the table stayed whole in the rest; a refused fit still knows
+    something. Against the true scale at the object, RMS over the raw tuning takes (22 runs at exact depth, 22 at
+    2 %): exact 0.29 % -> 0.28 %, 2 % 0.62 % -> 0.51 % (the calibration alone: 0.31 %, 0.75 %); a floor of 0.3-0.5 %
+    and the roughness times 1-1.5 give 0.50-0.52 %. Where no support plane calibrated the depth, or its roughness
+    is unknown, the tests refuse as before.
+
     Args:
         images: (T, H, W, 3) uint8 RGB (or (T, H, W) grey): the first action frame, then the lead-in frames.
         K: (3, 3) pinhole intrinsics.
@@ -92,9 +104,9 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
             not a prior on it. It was 0.06 until stop 27, which refused the right answer wherever the error
             was larger (tuning seed 78 at 3.5 %: ``s`` 0.909, the truth 0.906; a first-frame centroid 5.9 cm
             off), and so wherever it mattered most.
-        max_rel_sd: largest accepted relative standard error of ``s``.
+        max_rel_sd: largest accepted relative standard error of ``s`` (unweighed).
         max_offset_change: largest accepted relative change of ``s`` when frame 0 may also shift (None: not
-            tested).
+            tested; weighed, the change is an error term).
         split_halves: also take the standard error from the object's halves (above); an object whose halves
             cannot be fitted (fewer than ``min_pixels // 2`` pixels, or 100 in view) is not split.
         self_occlusion: leave out, in each lead-in frame, the pixels where the object hides part of itself
@@ -102,20 +114,24 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         depth_roughness: how far the depth bends the table beside the object
             (:func:`~egotraj_builders.stages.support_plane.plane_roughness`; 0: a table read exactly; inf or
             NaN: unknown, as where no support plane calibrated the depth). The halves' standard error is refused
-            above the larger of it and ``max_rel_sd``.
+            above the larger of it and ``max_rel_sd`` (unweighed).
+        prior_sd: the support plane's calibration error at the object (relative) that the fit is weighed against,
+            beside ``depth_roughness`` (above); None: the tests refuse, as until stop 44.
 
     Returns:
         ``(s or None, report)``; the report has ``scale`` (the fitted ``s``, also when refused), ``rel_sd``
         (the fit's own), ``split_sd`` (from the halves, NaN when not split), ``pixels``, ``frames``,
-        ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not tested) and ``reason`` (why it
-        was refused, "" when accepted).
+        ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not tested), ``reason`` (why it
+        was refused, "" when accepted) and, where weighed, ``weight`` (the fit's share of ``s - 1``),
+        ``measured_sd`` and ``prior_sd`` (NaN otherwise).
     """
     import cv2
 
     T = len(images)
     base = float(np.linalg.norm(poses[1:, :3, 3], axis=1).max(initial=0.0))
     report = {"scale": float("nan"), "rel_sd": float("nan"), "split_sd": float("nan"), "pixels": 0, "frames": T - 1,
-              "baseline_m": base, "offset_scale": float("nan"), "reason": ""}
+              "baseline_m": base, "offset_scale": float("nan"), "reason": "", "weight": float("nan"),
+              "measured_sd": float("nan"), "prior_sd": float("nan")}
 
     def refuse(reason: str):
         report["reason"] = reason
@@ -140,23 +156,47 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     report.update(scale=s, rel_sd=rel_sd, pixels=n_px)
     if abs(s - 1) > max_change:
         return refuse(f"scale {s:.4f} departs from 1 by more than {max_change}")
-    if rel_sd > max_rel_sd:
+    weigh = prior_sd is not None and np.isfinite(depth_roughness)  # the tests become error terms
+    if rel_sd > max_rel_sd and not weigh:
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     if max_offset_change is not None:
         moved = _fit_scale(pyramid, K, inv, depth0, (vv, uu), iters, max_pixels, min_pixels, offset=True,
                            hidden=hidden)
         report["offset_scale"] = float("nan") if moved is None else moved[0]
-        if not abs(report["offset_scale"] / s - 1) <= max_offset_change:
+        if not abs(report["offset_scale"] / s - 1) <= (np.inf if weigh else max_offset_change):
             return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "
                           f"{max_offset_change} apart)")
     if split_halves:
         report["split_sd"] = _split_sd(pyramid, K, inv, depth0, (vv, uu), (iters, max_pixels), min_pixels // 2,
                                        hidden)
         limit = max(max_rel_sd, depth_roughness) if np.isfinite(depth_roughness) else np.inf  # NaN: unknown
-        if report["split_sd"] > limit:  # NaN: too small to split, not tested
+        if report["split_sd"] > limit and not weigh:  # NaN: too small to split, not tested
             return refuse(f"the object's halves disagree: relative standard error {report['split_sd']:.4f} above "
                           f"{limit:.4f} (the fit's own {rel_sd:.4f})")
-    return s, report
+    return (_weighed(s, report, prior_sd, depth_roughness), report) if weigh else (s, report)
+
+
+def _weighed(s: float, report: dict, prior_sd: float, depth_roughness: float, huber: float = 1.5) -> float:
+    """The fit ``s`` weighed against the support plane's calibration (``s = 1``); fills ``report``.
+
+    The fit's error is its own standard error, the halves' disagreement and the change when frame 0 may shift,
+    in quadrature (``measured_sd``; a test not run counts 0); the calibration's is ``prior_sd`` and the depth's
+    roughness in quadrature (``prior_sd`` in the report). The result is the most likely scale under a Huber prior
+    of that width (``huber``): within it the weighted mean ``1 + w (s - 1)``, ``w`` (``weight``) the calibration's
+    variance over the sum of both; beyond it a shift towards 1 of at most ``huber`` times the fit's variance over
+    the prior's width, so that a sure fit far from 1 (an object the estimator mis-scales more than its table) is
+    kept nearly whole.
+    """
+    off = report["offset_scale"] / s - 1 if np.isfinite(report["offset_scale"]) else 0.0
+    split = report["split_sd"] if np.isfinite(report["split_sd"]) else 0.0
+    measured = float(np.sqrt(report["rel_sd"] ** 2 + split**2 + off**2))
+    prior = float(np.hypot(prior_sd, depth_roughness))
+    w = prior**2 / (prior**2 + measured**2)
+    d = s - 1
+    if abs(w * d) > huber * prior:  # the prior's tail: a bounded pull
+        w = 1 - huber * measured**2 / (prior * abs(d))
+    report.update(measured_sd=measured, prior_sd=prior, weight=w)
+    return float(1 + w * d)
 
 
 def _fit_scale(pyramid, K, inv, depth0, pix, iters: int, max_pixels: int, min_pixels: int, *, offset: bool = False,

@@ -209,7 +209,8 @@ def test_the_objects_own_scale_is_measured_while_it_rests_in_the_lead_in(error):
     depth0 = np.where(mask, exact[0] * error, exact[0]).astype(np.float32)  # wrong on the object only
     s, report = object_scale(images, K, poses, depth0, mask)
     assert s is not None and report["reason"] == "", report  # 12-15 %: refused until stop 27 (|s - 1| > 6 %)
-    assert abs(s * error - 1) < 1e-3 and report["rel_sd"] < 1e-3 and report["frames"] == 6
+    assert abs(report["scale"] * error - 1) < 1e-3 and report["rel_sd"] < 1e-3 and report["frames"] == 6
+    assert abs(s * error - 1) < 2e-3 and report["weight"] > 0.95  # weighed against the table's 0 %: kept nearly whole
 
 
 @pytest.mark.parametrize("case", ["head_turns_only", "one_frame", "tiny_object"])
@@ -225,7 +226,7 @@ def test_the_objects_scale_is_refused_where_the_lead_in_cannot_show_it(case):
     assert s is None and reason in report["reason"], report
 
 
-def test_the_objects_scale_is_refused_where_its_halves_disagree():
+def test_the_objects_scale_is_refused_or_outweighed_where_its_halves_disagree():
     """A depth error that differs within the object (one half 4 % far): no single factor makes it metric."""
     from egotraj_builders.stages.object_scale import object_scale
 
@@ -234,15 +235,23 @@ def test_the_objects_scale_is_refused_where_its_halves_disagree():
     mask = object_mask(80, 95, 25)
     right = np.mgrid[0:H, 0:W][1] >= 80  # the mask's centre column
     depth0 = np.where(mask & right, exact[0] * 1.04, exact[0]).astype(np.float32)
-    blind, report = object_scale(images, K, poses, depth0, mask, split_halves=False)
+    hard = {"prior_sd": None}  # the tests refuse, as until stop 44
+    blind, report = object_scale(images, K, poses, depth0, mask, split_halves=False, **hard)
     assert blind is not None and report["rel_sd"] < 0.004 and 0.005 < 1 - blind < 0.035, report  # taken at its word
-    s, report = object_scale(images, K, poses, depth0, mask)
+    s, report = object_scale(images, K, poses, depth0, mask, **hard)
     assert s is None and "halves disagree" in report["reason"] and report["split_sd"] > 0.01, report
-    rough, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=2 * report["split_sd"])
+    split = report["split_sd"]
+    s, report = object_scale(images, K, poses, depth0, mask)  # weighed: the table, read exactly, outweighs it
+    assert report["weight"] < 0.1 and abs(s - 1) < 0.002 and report["measured_sd"] >= split, report
+    rough, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=2 * split, **hard)
     assert rough == pytest.approx(blind, abs=1e-3)  # a depth that bends the table by more: its error may differ
     # over the object as much (and the occlusion test's margin widens with it)
-    unknown, _ = object_scale(images, K, poses, depth0, mask, depth_roughness=np.inf)
-    assert unknown == blind  # no support plane calibrated the depth: its error there is unknown, and larger
+    s, report = object_scale(images, K, poses, depth0, mask, depth_roughness=2 * split)
+    assert report["weight"] > 0.7 and abs(s - 1) > 0.7 * abs(rough - 1), report  # and weighs the fit the more
+    for opts in (hard, {}):
+        unknown, report = object_scale(images, K, poses, depth0, mask, depth_roughness=np.inf, **opts)
+        assert unknown == blind and np.isnan(report["weight"])  # no support plane calibrated the depth: its error
+        # there is unknown, and larger
     s, report = object_scale(images, K, poses, exact[0].astype(np.float32), mask)
     assert s is not None and report["split_sd"] < 0.004, report  # one error over the whole object: the halves agree
 
@@ -369,9 +378,11 @@ def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
     images[0] = shifted(images[0], 0.3, 0.2)  # a codec's displacement, or an object that began to move
     blind, _ = object_scale(images, K, poses, depth0, mask, max_offset_change=None, split_halves=False)
     assert blind is not None and abs(blind - 1) > 0.02, blind  # taken for a 2 % scale error
-    s, report = object_scale(images, K, poses, depth0, mask)
+    s, report = object_scale(images, K, poses, depth0, mask, prior_sd=None)
     assert s is None and "frame 0 may shift" in report["reason"], report
     assert abs(report["offset_scale"] - 1) < 0.005, report  # the shift, fitted, leaves the true scale
+    s, report = object_scale(images, K, poses, depth0, mask)  # weighed: the change is the fit's error
+    assert report["weight"] < 0.1 and abs(s - 1) < 0.002, report
 
 
 def test_the_support_plane_is_one_the_object_can_rest_on_not_the_wall_behind_it():
