@@ -157,7 +157,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     if abs(s - 1) > max_change:
         return refuse(f"scale {s:.4f} departs from 1 by more than {max_change}")
     weigh = prior_sd is not None and np.isfinite(depth_roughness)  # the tests become error terms
-    if rel_sd > max_rel_sd and not weigh:
+    if not rel_sd <= max_rel_sd and not weigh:  # NaN: no error known
         return refuse(f"relative standard error {rel_sd:.4f} above {max_rel_sd}")
     if max_offset_change is not None:
         moved = _fit_scale(pyramid, K, inv, depth0, (vv, uu), iters, max_pixels, min_pixels, offset=True,
@@ -173,7 +173,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         if report["split_sd"] > limit and not weigh:  # NaN: too small to split, not tested
             return refuse(f"the object's halves disagree: relative standard error {report['split_sd']:.4f} above "
                           f"{limit:.4f} (the fit's own {rel_sd:.4f})")
-    return (_weighed(s, report, prior_sd, depth_roughness), report) if weigh else (s, report)
+    out = _weighed(s, report, prior_sd, depth_roughness) if weigh else s
+    return (out, report) if np.isfinite(out) else refuse(f"scale {s:.4f} or its error is not finite")
 
 
 def _weighed(s: float, report: dict, prior_sd: float, depth_roughness: float, huber: float = 1.5) -> float:

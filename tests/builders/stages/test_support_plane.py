@@ -366,6 +366,19 @@ def test_the_plane_is_the_mean_of_both_references_whose_errors_are_independent()
     assert rms[1] < 0.8 * rms[0], rms  # 0.87 % -> 0.61 %: frame 0's displacement shifts only one of the two
 
 
+def test_a_fit_whose_error_is_not_finite_is_refused_not_applied(monkeypatch):
+    import egotraj_builders.stages.object_scale as os_
+
+    poses = walk(7, [0.02, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    mask = object_mask(80, 95, 25)
+    monkeypatch.setattr(os_, "_fit_scale", lambda *a, **k: (1.02, float("nan"), 500))  # a singular normal matrix
+    for opts in ({}, {"prior_sd": None}):
+        s, report = os_.object_scale(images, K, poses, exact[0].astype(np.float32), mask, **opts)
+        assert s is None and ("not finite" in report["reason"] or "standard error nan" in report["reason"]), report
+        # not a NaN on every depth near the object, nor a fit of unknown error taken as sure
+
+
 def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
     from egotraj_builders.stages.object_scale import object_scale
 
