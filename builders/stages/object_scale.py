@@ -123,7 +123,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
         (the fit's own), ``split_sd`` (from the halves, NaN when not split), ``pixels``, ``frames``,
         ``baseline_m``, ``offset_scale`` (``s`` with frame 0's shift, NaN when not tested), ``reason`` (why it
         was refused, "" when accepted) and, where weighed, ``weight`` (the fit's share of ``s - 1``),
-        ``measured_sd`` and ``prior_sd`` (NaN otherwise).
+        ``measured_sd`` and ``calibration_sd`` (``prior_sd`` and the roughness in quadrature; NaN otherwise).
     """
     import cv2
 
@@ -131,7 +131,7 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
     base = float(np.linalg.norm(poses[1:, :3, 3], axis=1).max(initial=0.0))
     report = {"scale": float("nan"), "rel_sd": float("nan"), "split_sd": float("nan"), "pixels": 0, "frames": T - 1,
               "baseline_m": base, "offset_scale": float("nan"), "reason": "", "weight": float("nan"),
-              "measured_sd": float("nan"), "prior_sd": float("nan")}
+              "measured_sd": float("nan"), "calibration_sd": float("nan")}
 
     def refuse(reason: str):
         report["reason"] = reason
@@ -182,7 +182,7 @@ def _weighed(s: float, report: dict, prior_sd: float, depth_roughness: float, hu
 
     The fit's error is its own standard error, the halves' disagreement and the change when frame 0 may shift,
     in quadrature (``measured_sd``; a test not run counts 0); the calibration's is ``prior_sd`` and the depth's
-    roughness in quadrature (``prior_sd`` in the report). The result is the most likely scale under a Huber prior
+    roughness in quadrature (``calibration_sd``). The result is the most likely scale under a Huber prior
     of that width (``huber``): within it the weighted mean ``1 + w (s - 1)``, ``w`` (``weight``) the calibration's
     variance over the sum of both; beyond it a shift towards 1 of at most ``huber`` times the fit's variance over
     the prior's width, so that a sure fit far from 1 (an object the estimator mis-scales more than its table) is
@@ -196,7 +196,7 @@ def _weighed(s: float, report: dict, prior_sd: float, depth_roughness: float, hu
     d = s - 1
     if abs(w * d) > huber * prior:  # the prior's tail: a bounded pull
         w = 1 - huber * measured**2 / (prior * abs(d))
-    report.update(measured_sd=measured, prior_sd=prior, weight=w)
+    report.update(measured_sd=measured, calibration_sd=prior, weight=w)
     return float(1 + w * d)
 
 
