@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from egotraj_builders.synthetic import contact
 from egotraj_builders.synthetic import heldout as ho
 from egotraj_builders.synthetic import motion as mo
 from egotraj_builders.synthetic.render import Body, Frame, Renderer, Texture
@@ -265,7 +266,7 @@ def sample_take(seed: int, config: TakeConfig | None = None, *, allow_pot: bool 
             verb = ho.prefer_rotate(rng, b.meta["category"], verb, CATEGORIES[b.meta["category"]].verbs)
             state[b.name] = mo.NEXT_STATE.get(verb, before[b.name])
         phrase, direction = _direction(np.random.default_rng([seed, 7, k]), verb) if cfg.directed else (None, None)
-        _animate(rng, b, verb, times, start, dur, poses, fold, hand, direction)
+        _animate(rng, b, verb, times, start, dur, poses, fold, hand, direction, scene.bodies)
         template, lemma = TEMPLATES[verb][int(rng.integers(len(TEMPLATES[verb])))]
         side = "left" if rng.random() < 0.5 else "right"
         if phrase is not None:
@@ -335,10 +336,11 @@ def _direction(rng, verb: str) -> tuple[tuple[str, str] | None, np.ndarray | Non
 
 
 def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: dict, fold, hand,
-             direction: np.ndarray | None = None) -> None:
+             direction: np.ndarray | None = None, bodies: list[Body] = ()) -> None:
     """Write the action's motion into ``poses`` (or the towel's ``fold``), and the hand's grasp around it.
 
-    ``direction``: the world direction the description gives (see :data:`DIRECTED`), or None.
+    ``direction``: the world direction the description gives (see :data:`DIRECTED`), or None. ``bodies``: the
+    scene's, which the motion must not pass through (:mod:`~egotraj_builders.synthetic.contact`).
     """
     end = start + dur
     sel = (times >= start) & (times <= end)
@@ -348,14 +350,42 @@ def _animate(rng, b: Body, verb: str, times, start: float, dur: float, poses: di
         fold[sel] = mo.ease(s)
         fold[after] = 1.0
     else:
-        start_pose = poses[b.name][int(np.searchsorted(times, start))]
-        prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=float(start_pose[2, 3]), direction=direction)
-        poses[b.name][sel] = prim.poses(start_pose, s)
-        poses[b.name][after] = prim.poses(start_pose, np.array([1.0]))[0]
+        moved = _free_motion(rng, b, verb, poses, int(np.searchsorted(times, start)), s, sel, direction, bodies)
+        poses[b.name][sel], poses[b.name][after] = moved[:-1], moved[-1]
     if hand is not None:
         window = (times >= start - 0.3) & (times <= end + 0.3)
         grasp = _grasp_offset(poses[b.name][int(np.searchsorted(times, start))], b.meta.get("dims", (0.1, 0.1, 0.05)))
         poses["hand"][window] = poses[b.name][window] @ grasp
+
+
+def _free_motion(rng, b: Body, verb: str, poses: dict, first: int, s: np.ndarray, sel: np.ndarray,
+                 direction: np.ndarray | None, bodies: list[Body]) -> np.ndarray:
+    """World poses (S + 1, 4, 4) of ``b`` at normalised times ``s`` of the action and at its end.
+
+    Kept above the table and out of other bodies (:mod:`~egotraj_builders.synthetic.contact`): the first of up
+    to :data:`contact.TRIES` draws of the verb's primitive that passes through none, else the first of the least
+    penetrating draw's :func:`contact.alternatives` that does, else that draw. ``first``: the start frame.
+    """
+    start_pose = poses[b.name][first].copy()
+    frames = np.append(np.flatnonzero(sel), len(sel) - 1)  # the action's frames, then the end pose held
+    others, solid = contact.obstacles(bodies, b.name, frames, poses), contact.Solid.of(b)
+
+    def motion(prim):
+        moved = contact.above_table(prim.poses(start_pose, np.append(s, 1.0)), b.vertices)
+        return moved, contact.penetration(solid, moved, others)
+
+    best = None
+    for _ in range(contact.TRIES):
+        prim = mo.sample_primitive(verb, b.meta["dims"], rng, height=float(start_pose[2, 3]), direction=direction)
+        moved, depth = motion(prim)
+        if depth <= contact.TOLERANCE_M:
+            return moved
+        best = min(best or (depth, moved, prim), (depth, moved, prim), key=lambda c: c[0])
+    for other in contact.alternatives(best[2]):
+        moved, depth = motion(other)
+        if depth <= contact.TOLERANCE_M:
+            return moved
+    return best[1]
 
 
 def _grasp_offset(obj_pose: np.ndarray, dims) -> np.ndarray:
