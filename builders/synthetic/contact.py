@@ -36,7 +36,7 @@ class Solid:
 
     ``points`` (N, 3): the mesh's vertices and a grid on each triangle, :data:`SPACING_M` apart; ``planes``
     (P, 4): the hull's outward faces, a point ``x`` inside where ``planes[:, :3] @ x + planes[:, 3] <= 0`` for
-    every plane; ``centre`` and ``radius`` bound the points.
+    every plane; ``centre`` and ``radius`` bound the points, and ``box`` ((2, 3): lowest, highest corner) too.
     """
 
     name: str
@@ -44,6 +44,7 @@ class Solid:
     planes: np.ndarray
     centre: np.ndarray
     radius: float
+    box: np.ndarray
 
     @classmethod
     def of(cls, body) -> Solid:
@@ -53,15 +54,15 @@ class Solid:
         P = np.concatenate([V, _grids(V[F])])
         c = P.mean(0)
         planes = np.unique(np.round(ConvexHull(V).equations, 9), axis=0)
-        return cls(body.name, P, planes, c, float(np.linalg.norm(P - c, axis=1).max()))
+        return cls(body.name, P, planes, c, float(np.linalg.norm(P - c, axis=1).max()), np.stack([P.min(0), P.max(0)]))
 
     def depth(self, points: np.ndarray) -> np.ndarray:
         """(N,) metres: how deep each of ``points`` (N, 3; this body's frame) lies inside the hull; <= 0 outside.
 
-        Points beyond the bounding sphere are not tested against the planes (they are outside: -inf).
+        Points outside the points' bounding box are not tested against the planes (they are outside: -inf).
         """
         out = np.full(len(points), -np.inf)
-        near = np.einsum("ni,ni->n", points - self.centre, points - self.centre) <= self.radius ** 2
+        near = np.all((points >= self.box[0]) & (points <= self.box[1]), axis=1)
         out[near] = -(points[near] @ self.planes[:, :3].T + self.planes[:, 3]).max(1)
         return out
 
