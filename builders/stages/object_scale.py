@@ -164,8 +164,8 @@ def object_scale(images: np.ndarray, K: np.ndarray, poses: np.ndarray, depth0: n
                            hidden=hidden)
         report["offset_scale"] = float("nan") if moved is None else moved[0]
         if not abs(report["offset_scale"] / s - 1) <= (np.inf if weigh else max_offset_change):
-            return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift (more than "
-                          f"{max_offset_change} apart)")
+            why = "that fit failed" if moved is None else f"more than {max_offset_change} apart"
+            return refuse(f"scale {s:.4f} becomes {report['offset_scale']:.4f} when frame 0 may shift ({why})")
     if split_halves:
         report["split_sd"] = _split_sd(pyramid, K, inv, depth0, (vv, uu), (iters, max_pixels), min_pixels // 2,
                                        hidden)

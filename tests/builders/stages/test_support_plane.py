@@ -379,6 +379,19 @@ def test_a_fit_whose_error_is_not_finite_is_refused_not_applied(monkeypatch):
         # not a NaN on every depth near the object, nor a fit of unknown error taken as sure
 
 
+def test_a_scale_whose_shifted_fit_fails_is_refused_for_that_not_for_a_limit(monkeypatch):
+    import egotraj_builders.stages.object_scale as os_
+
+    poses = walk(7, [0.02, -0.01, 0.01])
+    exact, images = textured_table(poses)
+    mask = object_mask(80, 95, 25)
+    fit = os_._fit_scale
+    monkeypatch.setattr(os_, "_fit_scale", lambda *a, offset=False, **k: None if offset else fit(*a, **k))
+    for opts in ({}, {"prior_sd": None}):  # weighed, the limit is not applied at all
+        s, report = os_.object_scale(images, K, poses, exact[0].astype(np.float32), mask, **opts)
+        assert s is None and "that fit failed" in report["reason"] and "apart" not in report["reason"], report
+
+
 def test_a_displaced_first_frame_is_not_read_as_the_objects_scale():
     from egotraj_builders.stages.object_scale import object_scale
 
