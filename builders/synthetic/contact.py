@@ -107,6 +107,13 @@ def penetration(moving: Solid, poses: np.ndarray, others: list[tuple[Solid, np.n
     return worst
 
 
+def overlap(a: Solid, pose_a: np.ndarray, b: Solid, pose_b: np.ndarray) -> float:
+    """Metres: how deep solids ``a`` and ``b`` at world poses (4, 4) reach into each other (the deeper way), < 0 apart."""
+    rel = (se3_inverse(pose_b) @ pose_a)[None]  # a's frame -> b's
+    into_b = float(b.depth(_moved(rel, a.points)[0]).max())
+    return max(into_b, float(a.depth(_moved(se3_inverse(rel), b.points)[0]).max()))
+
+
 def _moved(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(F, N, 3): ``points`` (N, 3) moved by each of ``T`` (F, 4, 4) (a matrix product: einsum is slower here)."""
     return points @ T[:, :3, :3].transpose(0, 2, 1) + T[:, None, :3, 3]

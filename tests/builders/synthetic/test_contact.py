@@ -47,6 +47,12 @@ def test_penetration_is_how_far_one_body_reaches_into_another_and_zero_when_apar
     assert contact.penetration(a, into, [(b, np.stack([turned] * 3))]) == pytest.approx(0.02, abs=1e-9)
 
 
+def test_overlap_at_one_pose_is_the_depth_either_way_and_negative_apart():
+    a, b = _cube("a"), _cube("b")
+    assert contact.overlap(a, _at(0.0)[0], b, _at(0.09)[0]) == pytest.approx(0.01, abs=1e-9)
+    assert contact.overlap(a, _at(0.0)[0], b, _at(0.12)[0]) < 0
+
+
 def test_bodies_placed_touching_may_stay_so_but_not_go_deeper():
     a, b = _cube("a"), _cube("b")
     assert contact.penetration(a, _at(0.0, 3), [(b, _at(0.09, 3))]) == pytest.approx(0.0, abs=1e-9)
