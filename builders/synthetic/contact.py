@@ -50,7 +50,7 @@ class Solid:
     def of(cls, body) -> Solid:
         """The hull of a :class:`~egotraj_builders.synthetic.render.Body`'s rest-frame mesh and points on it."""
         V = np.asarray(body.vertices, float)
-        F = np.asarray(getattr(body, "triangles", np.zeros((0, 3), int)), int).reshape(-1, 3)
+        F = np.asarray(body.triangles, int).reshape(-1, 3)
         P = np.concatenate([V, _grids(V[F])])
         c = P.mean(0)
         planes = np.unique(np.round(ConvexHull(V).equations, 9), axis=0)
@@ -100,18 +100,24 @@ def penetration(moving: Solid, poses: np.ndarray, others: list[tuple[Solid, np.n
         if not len(near):
             continue
         rel = se3_inverse(at[near]) @ poses[near]  # moving's frame -> the other's, per frame
-        depth = np.maximum(solid.depth(_moved(rel, moving.points).reshape(-1, 3)).reshape(len(near), -1), 0).max(1)
-        back = moving.depth(_moved(se3_inverse(rel), solid.points).reshape(-1, 3))
-        depth = np.maximum(depth, back.reshape(len(near), -1).max(1))
+        depth = np.maximum(_reach(moving, solid, rel), 0.0)
         worst = max(worst, float(depth.max() - (depth[0] if near[0] == 0 else 0.0)))
     return worst
 
 
 def overlap(a: Solid, pose_a: np.ndarray, b: Solid, pose_b: np.ndarray) -> float:
-    """Metres: how deep solids ``a`` and ``b`` at world poses (4, 4) reach into each other (the deeper way), < 0 apart."""
-    rel = (se3_inverse(pose_b) @ pose_a)[None]  # a's frame -> b's
-    into_b = float(b.depth(_moved(rel, a.points)[0]).max())
-    return max(into_b, float(a.depth(_moved(se3_inverse(rel), b.points)[0]).max()))
+    """Metres: how deep solids ``a`` and ``b`` at world poses (4, 4) reach into each other, either way; < 0 apart."""
+    return float(_reach(a, b, (se3_inverse(pose_b) @ pose_a)[None])[0])
+
+
+def _reach(a: Solid, b: Solid, rel: np.ndarray) -> np.ndarray:
+    """(F,) metres: how deep ``a`` and ``b`` reach into each other, the deeper way; < 0 apart.
+
+    Each of ``rel`` (F, 4, 4) takes ``a``'s frame to ``b``'s.
+    """
+    F = len(rel)
+    into_b = b.depth(_moved(rel, a.points).reshape(-1, 3)).reshape(F, -1).max(1)
+    return np.maximum(into_b, a.depth(_moved(se3_inverse(rel), b.points).reshape(-1, 3)).reshape(F, -1).max(1))
 
 
 def _moved(T: np.ndarray, points: np.ndarray) -> np.ndarray:
