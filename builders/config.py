@@ -48,6 +48,12 @@ class CurationConfig:
             points then fit the object's surface in many poses (a spoon lying flat, pushed about). Tuning and
             diagnosis clips at 2 % depth error: objects not lying on the table have at most 12 % of their
             points there in the first frame, spoons lying flat 36-59 %. None: no test.
+        min_in_view: ... and unless less than this share of the object's first-frame points lies inside the image
+            at the step's pose (:func:`~egotraj_builders.stages.curate.in_view`): an object leaving the image is cut
+            off, as a first frame's is (``drop_out_of_frame``), and the surface the refinement holds on to at the
+            border is not certainly its own. A held-out sphere handed over out of the image, every track lost, was
+            refined at fitness 0.86-1.00 onto other surfaces 0.8-0.9 inside the image, 60-78° off; every step that
+            a refinement pinned on the tuning lists had the object wholly in view. None: no test.
         min_points: tracked (or object) points with depth in the first frame.
         min_inner_pixels: first-frame object pixels with depth at least 2 px inside the mask's outline, both
             counted as at 448² (:func:`~egotraj_builders.stages.clouds.inner_pixels_at`: at 224² the outline is
@@ -79,6 +85,7 @@ class CurationConfig:
     min_track_fraction: float = 0.2
     min_refine_fitness: float = 0.5
     max_plane_share: float | None = 0.5
+    min_in_view: float | None = 0.95
     plane_contact_m: float = 0.01
     min_points: int = 12
     min_inner_pixels: int | None = 100

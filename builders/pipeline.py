@@ -218,17 +218,19 @@ def _curate(res: Extraction, cfg: PipelineConfig, fit, reg_fitness: np.ndarray, 
             pts0: np.ndarray) -> curate.Drop | None:
     """Curation of an extraction whose motion was fitted (``fit``: the motion stage's MotionFit).
 
-    Records ``quality["plane_share"]`` where the calibration found the support plane. ``depth0``: frame 0's
+    Records ``quality["plane_share"]`` where the calibration found the support plane, and ``quality["in_view"]``. ``depth0``: frame 0's
     calibrated depth (metres); ``pts0``: its object points (first-frame camera).
     """
     plane = getattr(res.calibration, "plane", None)
     if plane is not None:  # where the object lies on the table, the table's points fit it in many poses
         res.quality["plane_share"] = curate.plane_share(pts0, fit.motions, plane, cfg.curate.plane_contact_m)
+    res.quality["in_view"] = curate.in_view(pts0, fit.motions, res.camera_poses, res.clip.K, res.mask.shape)
     return curate.check(is_rigid=res.is_rigid, seg_score=res.seg_score, mask=res.mask, track_kept=fit.track_kept,
                         n_points=fit.n_points, reg_fitness=reg_fitness, cfg=cfg.curate, refine_fitness=fit.support,
                         plane_share=res.quality.get("plane_share"),
                         pose_disagreement=res.quality.get("pose_disagreement_deg"),
-                        inner_pixels=None if cfg.curate.min_inner_pixels is None else inner_pixels_at(depth0, res.mask))
+                        inner_pixels=None if cfg.curate.min_inner_pixels is None else inner_pixels_at(depth0, res.mask),
+                        view=res.quality["in_view"])
 
 
 def _depth(clip: Clip, cfg: PipelineConfig) -> tuple[np.ndarray, np.ndarray | None]:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from egotraj_data.geometry import transform_points
+from egotraj_data.geometry import project, transform_points
 
 
 @dataclass(frozen=True)
@@ -43,17 +43,41 @@ def plane_share(points: np.ndarray, motions: np.ndarray, plane: tuple[np.ndarray
     return (np.abs(height) <= tol).mean(1)
 
 
-def _pinned(refine_fitness, share, cfg) -> np.ndarray:
+def in_view(points: np.ndarray, motions: np.ndarray, poses: np.ndarray, K: np.ndarray,
+            size: tuple[int, int]) -> np.ndarray:
+    """(T,) share of the object's points inside the image (and in front of the camera) at every step.
+
+    ``points`` (N, 3): the first frame's object points; ``motions`` (T, 4, 4): ``p(t) = M(t) p(0)``; ``poses``
+    (T, 4, 4): ``T_first_from_t``; all in first-frame camera coordinates (metres, OpenCV axes). ``K``: pinhole
+    intrinsics; ``size``: (H, W) pixels.
+    """
+    P = np.asarray(points, float)
+    if not len(P):
+        return np.ones(len(motions))
+    cam = np.linalg.inv(np.asarray(poses, float)) @ np.asarray(motions, float)  # (T, 4, 4): first frame -> camera t
+    uv = project(transform_points(cam, P), K)  # (T, N, 2), NaN behind the camera
+    (H, W) = size
+    with np.errstate(invalid="ignore"):
+        inside = (uv[..., 0] >= -0.5) & (uv[..., 0] < W - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < H - 0.5)
+    return inside.mean(1)
+
+
+def _pinned(refine_fitness, share, cfg, view=None) -> np.ndarray:
     """Steps whose refinement against the first frame pins the pose (see :func:`check`)."""
     pinned = np.asarray(refine_fitness, float) >= cfg.min_refine_fitness
     if share is not None and cfg.max_plane_share is not None:
         pinned &= ~(np.asarray(share, float) >= cfg.max_plane_share)
+    if view is not None and cfg.min_in_view is not None:
+        pinned &= np.asarray(view, float) >= cfg.min_in_view
     return pinned
 
 
-def _why_not_pinned(t: int, refine_fitness, share, cfg) -> str:
+def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None) -> str:
     if refine_fitness is None:
         return ""
+    if view is not None and cfg.min_in_view is not None and float(view[t]) < cfg.min_in_view:
+        return (f", and only {100 * float(view[t]):.0f}% of the object lies inside the image there "
+                f"(< {100 * cfg.min_in_view:.0f}%): it is leaving the view, and the refinement cannot pin it")
     if float(refine_fitness[t]) < cfg.min_refine_fitness:
         return (f", and the refinement against the first frame is not tight there (fitness "
                 f"{float(refine_fitness[t]):.2f} < {cfg.min_refine_fitness})")
@@ -64,7 +88,7 @@ def _why_not_pinned(t: int, refine_fitness, share, cfg) -> str:
 def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_kept: np.ndarray,
           n_points: int, reg_fitness: np.ndarray, cfg, refine_fitness: np.ndarray | None = None,
           plane_share: np.ndarray | None = None, pose_disagreement: np.ndarray | None = None,
-          inner_pixels: float | None = None) -> Drop | None:
+          inner_pixels: float | None = None, view: np.ndarray | None = None) -> Drop | None:
     """The first failed check as a :class:`Drop`, or None if the clip is kept.
 
     ``cfg`` is a :class:`~egotraj_builders.config.CurationConfig`.
@@ -75,6 +99,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     then the object's surface itself pins the pose, as when a lid is opened or a bottle shaken faster
     than the 2D tracks can follow. Not where ``plane_share[t] >= cfg.max_plane_share`` (:func:`plane_share`):
     an object lying flat on the table (a spoon) has a surface that the table's points fit in many poses.
+    Nor where less than ``cfg.min_in_view`` of the object lies inside the image (``view`` (T,), :func:`in_view`):
+    it is leaving the image, and the surface the refinement holds at the border need not be its own.
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
     not measured (``cfg.max_pose_disagreement_deg``). A clip whose refinement pins too few steps is dropped too
     (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran), and one with fewer than
@@ -96,11 +122,11 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     kept = np.asarray(track_kept, float)
     lost = kept < cfg.min_track_fraction
     if refine_fitness is not None:
-        lost &= ~_pinned(refine_fitness, plane_share, cfg)
+        lost &= ~_pinned(refine_fitness, plane_share, cfg, view)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
         return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
-                             f"(< {100 * cfg.min_track_fraction:.0f}%){_why_not_pinned(t, refine_fitness, plane_share, cfg)}")
+                             f"(< {100 * cfg.min_track_fraction:.0f}%){_why_not_pinned(t, refine_fitness, plane_share, cfg, view)}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from egotraj_builders.config import CurationConfig
-from egotraj_builders.stages.curate import check, out_of_frame, plane_share
+from egotraj_builders.stages.curate import check, in_view, out_of_frame, plane_share
 
 from egotraj_data.geometry import rotvec_to_matrix, se3
 
@@ -43,6 +43,30 @@ def test_a_step_with_lost_tracks_is_kept_only_where_the_refinement_pins_it():
     assert check(**common(track_kept=kept, refine_fitness=np.array([1.0, 0.9, 0.8, 0.7]))) is None
     drop = check(**common(track_kept=kept, refine_fitness=np.array([1.0, 0.9, 0.8, 0.2])))
     assert drop.stage == "track" and "step 3" in drop.reason and "fitness 0.20" in drop.reason
+
+
+
+def test_a_refinement_does_not_pin_a_step_where_the_object_leaves_the_image():
+    """A sphere handed over out of the image: every track lost, the refinement tight on another surface."""
+    tight = np.array([1.0, 0.99, 0.97, 0.96])
+    gone = np.array([1.0, 0.3, 0.01, 0.0])
+    view = np.array([1.0, 1.0, 0.85, 1.0])
+    drop = check(**common(track_kept=gone, refine_fitness=tight, view=view))
+    assert drop.stage == "track" and "step 2" in drop.reason and "85% of the object lies inside the image" in drop.reason
+    assert check(**common(track_kept=gone, refine_fitness=tight, view=np.ones(4))) is None  # a flip in view
+    assert check(**common(track_kept=np.ones(4), refine_fitness=tight, view=view)) is None  # tracked at the border
+    assert check(**common(track_kept=gone, refine_fitness=tight, view=view, cfg=CurationConfig(min_in_view=None))) is None
+
+
+def test_the_share_of_the_object_in_view_follows_the_motion_and_the_camera():
+    K = np.array([[100.0, 0, 50], [0, 100, 50], [0, 0, 1]])
+    pts = np.random.default_rng(0).uniform([-0.02, -0.02, 0.48], [0.02, 0.02, 0.52], (200, 3))  # at the centre
+    still, moved, turned = np.eye(4), se3(np.eye(3), np.array([0.25, 0.0, 0.0])), np.eye(4)
+    turned[:3, :3] = rotvec_to_matrix(np.array([0.0, np.radians(26.6), 0.0]))  # the head turned to follow it
+    share = in_view(pts, np.stack([still, moved, moved]), np.stack([still, still, turned]), K, (100, 100))
+    assert share[0] == 1.0 and share[1] < 0.6 and share[2] == 1.0, share
+    behind = se3(np.eye(3), np.array([0.0, 0.0, -1.0]))
+    assert in_view(pts, behind[None], still[None], K, (100, 100))[0] == 0.0
 
 
 def _on_table(z_top: float, n: int = 400, seed: int = 0) -> np.ndarray:
