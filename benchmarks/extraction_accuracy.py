@@ -146,6 +146,11 @@ def run_one(job: tuple) -> list[dict]:
     return rows
 
 
+def _min(values) -> float | None:
+    """The least of per-step ``values``, None where there are none."""
+    return None if values is None or not len(values) else float(np.min(values))
+
+
 def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
     """The benchmark's row for one extraction ``res`` against the ground truth dict ``gt``."""
     sc = res.quality.get("object_scale") or {}
@@ -153,6 +158,7 @@ def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
     row = {"seed": seed, "verb": gt["verb"], "object_scale": sc.get("scale"), "object_scale_reason": sc.get("reason"),
            "object_scale_weight": sc.get("weight"),
            "depth_scale": res.quality.get("depth_scale"), "plane_disagreement": plane.get("disagreement"),
+           "plane_change": plane.get("change"), "min_in_view": _min(res.quality.get("in_view")),
            "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")), "s_per_frame": seconds / n_frames,
            "n_frames": n_frames, "kept": res.positions is not None and res.dropped is None,
            "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
