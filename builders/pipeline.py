@@ -218,8 +218,8 @@ def _curate(res: Extraction, cfg: PipelineConfig, fit, reg_fitness: np.ndarray, 
             pts0: np.ndarray) -> curate.Drop | None:
     """Curation of an extraction whose motion was fitted (``fit``: the motion stage's MotionFit).
 
-    Records ``quality["plane_share"]`` where the calibration found the support plane, and ``quality["in_view"]``. ``depth0``: frame 0's
-    calibrated depth (metres); ``pts0``: its object points (first-frame camera).
+    Records ``quality["plane_share"]`` where the calibration found the support plane, and ``quality["in_view"]``.
+    ``depth0``: frame 0's calibrated depth (metres); ``pts0``: its object points (first-frame camera).
     """
     plane = getattr(res.calibration, "plane", None)
     if plane is not None:  # where the object lies on the table, the table's points fit it in many poses

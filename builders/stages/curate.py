@@ -125,8 +125,9 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
         lost &= ~_pinned(refine_fitness, plane_share, cfg, view)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
+        why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view)
         return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
-                             f"(< {100 * cfg.min_track_fraction:.0f}%){_why_not_pinned(t, refine_fitness, plane_share, cfg, view)}")
+                             f"(< {100 * cfg.min_track_fraction:.0f}%){why}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "

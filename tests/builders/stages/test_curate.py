@@ -45,17 +45,18 @@ def test_a_step_with_lost_tracks_is_kept_only_where_the_refinement_pins_it():
     assert drop.stage == "track" and "step 3" in drop.reason and "fitness 0.20" in drop.reason
 
 
-
 def test_a_refinement_does_not_pin_a_step_where_the_object_leaves_the_image():
     """A sphere handed over out of the image: every track lost, the refinement tight on another surface."""
     tight = np.array([1.0, 0.99, 0.97, 0.96])
     gone = np.array([1.0, 0.3, 0.01, 0.0])
     view = np.array([1.0, 1.0, 0.85, 1.0])
     drop = check(**common(track_kept=gone, refine_fitness=tight, view=view))
-    assert drop.stage == "track" and "step 2" in drop.reason and "85% of the object lies inside the image" in drop.reason
+    assert drop.stage == "track" and "step 2" in drop.reason
+    assert "85% of the object lies inside the image" in drop.reason
     assert check(**common(track_kept=gone, refine_fitness=tight, view=np.ones(4))) is None  # a flip in view
     assert check(**common(track_kept=np.ones(4), refine_fitness=tight, view=view)) is None  # tracked at the border
-    assert check(**common(track_kept=gone, refine_fitness=tight, view=view, cfg=CurationConfig(min_in_view=None))) is None
+    off = CurationConfig(min_in_view=None)
+    assert check(**common(track_kept=gone, refine_fitness=tight, view=view, cfg=off)) is None
 
 
 def test_the_share_of_the_object_in_view_follows_the_motion_and_the_camera():
