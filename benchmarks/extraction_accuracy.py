@@ -53,6 +53,7 @@ from egotraj_builders.clip_dir import read_clip
 from egotraj_builders.config import load_config
 from egotraj_builders.pipeline import extract
 from egotraj_builders.synthetic.clip_layout import write_clip
+from egotraj_builders.synthetic.noise import MonocularDepthNoise
 from egotraj_builders.synthetic.world import TakeConfig
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
@@ -168,6 +169,22 @@ def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
     return row
 
 
+def depth_tilt(res, depth: dict) -> dict:
+    """The oracle depth error's tilt at the object (:meth:`MonocularDepthNoise.tilt`), a row's truth-side columns.
+
+    Over the first-frame mask: its size at frame 0 (``depth_tilt``) and the most it changes from frame 0 in the
+    clip (``depth_tilt_change``; dimensionless, 0.1 = 5.7°); None without a mask. ``depth``: the depth override.
+    """
+    p = depth.get("params", {})
+    if res.mask is None or res.clip is None:
+        return {"depth_tilt": None, "depth_tilt_change": None}
+    noise = MonocularDepthNoise(p.get("noise_level", 0.0), res.mask.shape, p.get("seed", 0),
+                                family=p.get("family", "tuning"))
+    tilts = np.array([noise.tilt(int(f), res.mask, res.clip.K) for f in res.clip.frames])
+    return {"depth_tilt": float(np.linalg.norm(tilts[0])),
+            "depth_tilt_change": float(np.linalg.norm(tilts - tilts[0], axis=1).max())}
+
+
 def clip_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset: str, over: dict,
               lead_in: float) -> list[dict]:
     """The synthetic clip layout (pinhole frames, the take's own camera): one clip of one action."""
@@ -185,7 +202,7 @@ def clip_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset
         over["camera"] = {"backend": "given"}
     t0 = time.perf_counter()
     res = extract(clip, load_config(preset, over))
-    return [score(res, gt, seed, clip.n_frames, time.perf_counter() - t0)]
+    return [{**score(res, gt, seed, clip.n_frames, time.perf_counter() - t0), **depth_tilt(res, over["depth"])}]
 
 
 def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset: str, over: dict,
@@ -222,7 +239,8 @@ def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset:
         t0 = time.perf_counter()
         res = extract(clip, pcfg)
         seconds = time.perf_counter() - t0
-        rows.append({**score(res, sc.trajectory(res.clip, action), seed, res.clip.n_frames, seconds), "key": task.key})
+        rows.append({**score(res, sc.trajectory(res.clip, action), seed, res.clip.n_frames, seconds), "key": task.key,
+                     **depth_tilt(res, over["depth"])})
     return rows
 
 

@@ -101,6 +101,22 @@ class MonocularDepthNoise:
         f = self.family
         return 1.0 + self.level * (f.base_weight * self._base + f.drift_weight * drift)
 
+    def tilt(self, frame: int, mask: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """(2,) the tilt ``(dz/dx, dz/dy)`` that frame ``frame``'s scale error gives a surface at ``mask``'s pixels.
+
+        The scale field's least-squares gradient over the mask (per pixel) times the focal lengths ``K``: how
+        much the error raises the depth per metre across a surface facing the camera (dimensionless; 0.1 is a
+        tilt of 5.7°). The depth-dependent term and the per-pixel noise are left out. Neither the support plane
+        nor the object's shape shows this tilt, and where it changes over a clip every rotation fitted to the
+        object's depth follows it (``benchmarks/README.md``, stop 47). Zeros at level 0 or for fewer than 3 pixels.
+        """
+        v, u = np.nonzero(mask)
+        if len(u) < 3 or self.level == 0:
+            return np.zeros(2)
+        A = np.stack([np.ones(len(u)), u - u.mean(), v - v.mean()], 1)
+        coef = np.linalg.lstsq(A, self.scale_field(frame)[v, u].astype(np.float64), rcond=None)[0]
+        return coef[1:] * np.array([K[0, 0], K[1, 1]])
+
     def apply(self, depth: np.ndarray, frame: int) -> np.ndarray:
         """Noisy copy of ``depth`` (metres, 0 = none) for video frame ``frame``; 0 marks holes."""
         import cv2

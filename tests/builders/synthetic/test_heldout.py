@@ -60,3 +60,21 @@ def test_riser_lifts_the_object_off_the_table():
     table = t.poses["table"][0]
     height = (np.linalg.inv(table) @ obj)[2, 3]  # the object's base in the table's frame
     assert 0.04 - 1e-6 <= height <= 0.12 + 1e-6
+
+
+@pytest.mark.parametrize("family", ["tuning", "heldout"])
+def test_noise_tilt_is_the_slope_of_a_flat_surface_it_bends(family):
+    K = np.array([[300.0, 0, 95.5], [0, 300.0, 95.5], [0, 0, 1]])
+    depth = np.full((192, 192), 0.6, np.float32)  # a wall facing the camera
+    mask = np.zeros(depth.shape, bool)
+    mask[40:150, 50:160] = True
+    n = MonocularDepthNoise(0.05, depth.shape, seed=7, family=family)
+    z = n.apply(depth, 12)
+    v, u = np.nonzero(mask & (z > 0))
+    x, y = (u - K[0, 2]) * z[v, u] / K[0, 0], (v - K[1, 2]) * z[v, u] / K[1, 1]
+    slope = np.linalg.lstsq(np.stack([np.ones_like(x), x, y], 1), z[v, u], rcond=None)[0][1:]
+    tilt = n.tilt(12, mask, K)
+    assert np.linalg.norm(tilt) > 0.02  # a 5 % field bends a wall visibly over 110 pixels
+    np.testing.assert_allclose(tilt, slope, atol=0.1 * np.linalg.norm(tilt))
+    assert not MonocularDepthNoise(0.0, depth.shape, seed=7).tilt(12, mask, K).any()
+    assert not n.tilt(12, np.zeros_like(mask), K).any()
