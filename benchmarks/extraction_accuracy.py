@@ -166,6 +166,8 @@ def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
            "detected": None if res.symmetry is None else res.symmetry.quality}
     if res.positions is not None:
         row.update(errors(res, gt))
+    R_gt = G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))
+    row["turn_deg"] = float(np.degrees(G.geodesic_angle(R_gt, np.eye(3)[None]).max()))  # the object's largest turn
     return row
 
 
@@ -244,6 +246,26 @@ def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset:
     return rows
 
 
+TILT_SPLIT = 0.1  # (depth_tilt + depth_tilt_change) x sin(turn) from which the depth's tilt swings a rotation (stop 47)
+
+
+def tilt_split(ok: list[dict]) -> dict | None:
+    """GD obs of kept runs, split by how far the depth error's tilt can swing their rotation (benchmarks/README.md).
+
+    The measure: ``(depth_tilt + depth_tilt_change) * sin(min(turn_deg, 90°))``, below and from ``TILT_SPLIT``;
+    ``{"low" | "high": {"n", "gd_obs_deg", "worst_gd_obs_deg"}}``, None where no row has the columns.
+    """
+    rs = [r for r in ok if r.get("depth_tilt") is not None and r.get("turn_deg") is not None]
+    if not rs:
+        return None
+    x = np.array([(r["depth_tilt"] + r["depth_tilt_change"]) * np.sin(np.radians(min(r["turn_deg"], 90.0)))
+                  for r in rs])
+    e = np.array([r["gd_obs_deg"] for r in rs])
+    return {name: {"n": int(k.sum()), "gd_obs_deg": float(e[k].mean()) if k.any() else float("nan"),
+                   "worst_gd_obs_deg": float(e[k].max()) if k.any() else float("nan")}
+            for name, k in (("low", x < TILT_SPLIT), ("high", x >= TILT_SPLIT))}
+
+
 def summarise(rs: list[dict]) -> dict:
     """Mean and worst clip over the kept clips, the yield, and the symmetric clips' split."""
     ok = [{**r, "gd_obs_deg": r.get("gd_off_axis_deg", r.get("gd_deg")), "ade_obs_cm": r.get("ade_axis_cm", r.get("ade_cm"))}
@@ -256,6 +278,7 @@ def summarise(rs: list[dict]) -> dict:
     marked = [r for r in ok if r.get("detected") not in (None, "ok")]
     out["marked"] = {"symmetric": sum(r["symmetric"] for r in marked), "other": sum(not r["symmetric"] for r in marked),
                      "missed": sum(r["symmetric"] and r.get("detected") == "ok" for r in ok)}
+    out["tilt_split"] = tilt_split(ok)
     sym = [r for r in ok if "gd_about_axis_deg" in r]
     if sym:
         out["symmetric"] = {"n": len(sym), "gd_deg": float(np.mean([r["gd_deg"] for r in sym])),
@@ -337,6 +360,12 @@ def main() -> None:
                   f"{y['about_axis_deg']:.2f} (unobservable from shape), off it {y['off_axis_deg']:.2f}; "
                   f"quality field marks {m['symmetric']} of them (misses {m['missed']}) and {m['other']} others; ADE "
                   f"{y['ade_cm']:.2f} cm, at the axis {y['ade_axis_cm']:.2f}")
+        split = s["tilt_split"]
+        if split and split["high"]["n"]:
+            lo, hi = split["low"], split["high"]
+            print(f"{'':<24}GD obs where the depth's tilt x sin(turn) is under {TILT_SPLIT:g}: {lo['gd_obs_deg']:.2f} / "
+                  f"{lo['worst_gd_obs_deg']:.2f} ({lo['n']} runs); from it: {hi['gd_obs_deg']:.2f} / "
+                  f"{hi['worst_gd_obs_deg']:.2f} ({hi['n']})")
         out[f"{depth}/{mode}"] = {"summary": s, "clips": rs}
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
