@@ -177,11 +177,10 @@ def depth_tilt(res, depth: dict) -> dict:
     Over the first-frame mask: its size at frame 0 (``depth_tilt``) and the most it changes from frame 0 in the
     clip (``depth_tilt_change``; dimensionless, 0.1 = 5.7°); None without a mask. ``depth``: the depth override.
     """
-    p = depth.get("params", {})
+    p = depth["params"]  # run_one sets all three
     if res.mask is None or res.clip is None:
         return {"depth_tilt": None, "depth_tilt_change": None}
-    noise = MonocularDepthNoise(p.get("noise_level", 0.0), res.mask.shape, p.get("seed", 0),
-                                family=p.get("family", "tuning"))
+    noise = MonocularDepthNoise(p["noise_level"], res.mask.shape, p["seed"], family=p["family"])
     tilts = np.array([noise.tilt(int(f), res.mask, res.clip.K) for f in res.clip.frames])
     return {"depth_tilt": float(np.linalg.norm(tilts[0])),
             "depth_tilt_change": float(np.linalg.norm(tilts - tilts[0], axis=1).max())}
