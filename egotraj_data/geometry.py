@@ -314,6 +314,23 @@ def project(points: np.ndarray, K: np.ndarray, min_depth: float = 1e-6) -> np.nd
     return np.stack([u, v], axis=-1)
 
 
+def pixel_index(uv: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixel each image point ``uv`` (..., 2) falls in: ``(column, row, inside)``, each (...,).
+
+    Pixel centres lie at integer coordinates (OpenCV), so pixel ``(u, v)`` covers ``[u - 0.5, u + 0.5) x
+    [v - 0.5, v + 0.5)``; ``inside``: the point lies in an image of ``shape`` ``(H, W, ...)``, NaN (behind
+    the camera, :func:`project`) never. The indices are clipped into the image, so that they index it
+    wherever ``inside`` is False too: every stage that reads an image at projected points asks this.
+    """
+    uv = _check_last(uv, (2,), "uv")
+    H, W = shape[:2]
+    with np.errstate(invalid="ignore"):
+        col, row = np.floor(uv[..., 0] + 0.5), np.floor(uv[..., 1] + 0.5)
+        inside = (col >= 0) & (col < W) & (row >= 0) & (row < H)
+    col = np.clip(np.nan_to_num(col), 0, W - 1).astype(np.intp)
+    return col, np.clip(np.nan_to_num(row), 0, H - 1).astype(np.intp), inside
+
+
 def _expand(k: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Broadcast a per-camera scalar (B...) against points (B..., N..., 3)."""
     k = np.asarray(k)

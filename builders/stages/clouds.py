@@ -149,7 +149,7 @@ def fused_at_rest(depth0: np.ndarray, others: np.ndarray, K: np.ndarray, T_first
     noise, holes and flying pixels differ from frame to frame and shrink in the median; its smooth scale error
     is much the same in neighbouring frames and stays. Pixels outside ``mask`` keep ``depth0``.
     """
-    from egotraj_data.geometry import backproject_pixels, project, transform_points
+    from egotraj_data.geometry import backproject_pixels, pixel_index, project, transform_points
 
     out = np.array(depth0, dtype=np.float64)
     v, u = np.nonzero(mask)
@@ -157,14 +157,12 @@ def fused_at_rest(depth0: np.ndarray, others: np.ndarray, K: np.ndarray, T_first
     if not len(z0) or not np.isfinite(z0).any():
         return out
     X = backproject_pixels(np.stack([u, v], 1).astype(np.float64), np.where(np.isfinite(z0), z0, np.nanmedian(z0)), K)
-    H, W = out.shape
     zs = [z0]
     for dk, Tk in zip(others, T_first_from_k):
         uv = project(transform_points(np.linalg.inv(Tk), X), K)
-        ui, vi = np.round(uv[:, 0]), np.round(uv[:, 1])
-        inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+        ui, vi, inside = pixel_index(uv, out.shape)
         zk = np.full(len(z0), np.nan)
-        zk[inside] = dk[vi[inside].astype(int), ui[inside].astype(int)]
+        zk[inside] = dk[vi[inside], ui[inside]]
         zk[~(zk > 0)] = np.nan
         zs.append(transform_points(Tk, backproject_pixels(uv, zk, K))[:, 2])
     with warnings.catch_warnings():  # a pixel no frame measured stays NaN

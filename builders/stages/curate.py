@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from egotraj_data.geometry import project, transform_points
+from egotraj_data.geometry import pixel_index, project, transform_points
 
 
 @dataclass(frozen=True)
@@ -55,11 +55,7 @@ def in_view(points: np.ndarray, motions: np.ndarray, poses: np.ndarray, K: np.nd
     if not len(P):
         return np.ones(len(motions))
     cam = np.linalg.inv(np.asarray(poses, float)) @ np.asarray(motions, float)  # (T, 4, 4): first frame -> camera t
-    uv = project(transform_points(cam, P), K)  # (T, N, 2), NaN behind the camera
-    (H, W) = size
-    with np.errstate(invalid="ignore"):
-        inside = (uv[..., 0] >= -0.5) & (uv[..., 0] < W - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < H - 0.5)
-    return inside.mean(1)
+    return pixel_index(project(transform_points(cam, P), K), size)[2].mean(1)  # never inside behind the camera
 
 
 def _pinned(refine_fitness, share, cfg, view=None) -> np.ndarray:

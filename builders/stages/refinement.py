@@ -16,7 +16,7 @@ from egotraj_builders.stages.clouds import make_cloud, within
 from egotraj_builders.stages.rotation import refine_against_first
 from egotraj_builders.stages.track import median_depth
 
-from egotraj_data.geometry import backproject_depth, geodesic_angle, project, transform_points
+from egotraj_data.geometry import backproject_depth, geodesic_angle, pixel_index, project, transform_points
 
 
 @dataclass
@@ -67,12 +67,8 @@ class GrowingModel:
 
     def allowed(self, P: np.ndarray) -> np.ndarray:
         """(N,) bool: which of ``P`` (N, 3; first-frame coordinates) the first frame allows to be the object."""
-        uv = project(P, self.K)  # NaN behind the camera
-        H, W = self.mask0.shape
-        with np.errstate(invalid="ignore"):
-            u, v = np.round(uv[:, 0]), np.round(uv[:, 1])
-            ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
-        ui, vi = u[ok].astype(int), v[ok].astype(int)
+        u, v, ok = pixel_index(project(P, self.K), self.mask0.shape)  # never inside behind the camera
+        ui, vi = u[ok], v[ok]
         z0 = self.depth0[vi, ui]
         z0 = np.where(np.isfinite(z0), z0, P[ok, 2])  # no depth there: only the mask says
         out = np.zeros(len(P), bool)
@@ -91,9 +87,8 @@ class GrowingModel:
         inside = self.allowed(P)
         if inside.sum() < 10:
             return
-        uv = np.round(project(transform_points(np.linalg.inv(pose_t), target[inside]), self.K)).astype(int)
-        H, W = rgb_t.shape[:2]
-        rgb = rgb_t[np.clip(uv[:, 1], 0, H - 1), np.clip(uv[:, 0], 0, W - 1)].astype(np.float64) / 255.0
+        u, v, _ = pixel_index(project(transform_points(np.linalg.inv(pose_t), target[inside]), self.K), rgb_t.shape)
+        rgb = rgb_t[v, u].astype(np.float64) / 255.0
         self.points, self.colors = np.concatenate([self.points, P[inside]]), np.concatenate([self.colors, rgb])
         self.cloud = make_cloud(self.points, self.colors, voxel=self.voxel, normal_radius=self.normal_radius)
         self.reference = M

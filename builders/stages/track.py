@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from egotraj_data.geometry import backproject_pixels, transform_points
+from egotraj_data.geometry import backproject_pixels, pixel_index, transform_points
 
 
 @dataclass
@@ -114,8 +114,7 @@ def sample_depth_robust(depth: np.ndarray, uv: np.ndarray, k: int = 5) -> np.nda
     """
     H, W = depth.shape
     r = k // 2
-    u = np.clip(np.round(uv[:, 0]).astype(int), 0, W - 1)
-    v = np.clip(np.round(uv[:, 1]).astype(int), 0, H - 1)
+    u, v, _ = pixel_index(uv, depth.shape)
     dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
     yy = np.clip(v[:, None] + dy.ravel(), 0, H - 1)
     xx = np.clip(u[:, None] + dx.ravel(), 0, W - 1)

@@ -159,9 +159,7 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
     g = sample_grey(grey, uv.reshape(-1, 2)).reshape(uv.shape[:-1])
     g[~facing] = np.nan
     if depth is not None:
-        H, W = depth.shape
-        u = np.clip(np.nan_to_num(np.round(uv[..., 0])), 0, W - 1).astype(int)
-        v = np.clip(np.nan_to_num(np.round(uv[..., 1])), 0, H - 1).astype(int)
+        u, v, _ = geometry.pixel_index(uv, depth.shape)
         with np.errstate(invalid="ignore"):
             g[depth[v, u] < cam[..., 2] * (1 - occlusion)] = np.nan  # NaN depth (a hole) hides nothing
     return g

@@ -90,6 +90,15 @@ def test_project_behind_camera_is_nan():
     assert np.isnan(uv[0]).all() and uv[1].tolist() == [50.0, 50.0]
 
 
+def test_pixel_index_rounds_to_the_pixel_square_that_holds_the_point():
+    uv = np.array([[-0.5, 0.0], [-0.51, 0.0], [3.49, 1.5], [2.5, 2.5], [3.5, 0.0], [np.nan, np.nan], [1.0, -0.6]])
+    col, row, inside = G.pixel_index(uv, (3, 4))  # H 3, W 4: u in [-0.5, 3.5), v in [-0.5, 2.5)
+    assert inside.tolist() == [True, False, True, False, False, False, False]
+    assert col.tolist() == [0, 0, 3, 3, 3, 0, 1]  # 2.5 -> 3, not numpy's half-to-even 2; outside: clipped in
+    assert row.tolist() == [0, 0, 2, 2, 0, 0, 0]
+    assert G.pixel_index(np.zeros((2, 5, 2)), (3, 4, 3))[2].shape == (2, 5)
+
+
 def test_project_batched_intrinsics():
     K = np.stack([G.intrinsics_matrix(100, 100, 0, 0), G.intrinsics_matrix(200, 200, 10, 10)])
     p = np.ones((2, 5, 3))
