@@ -48,8 +48,14 @@ def perpendicular_basis(a: np.ndarray) -> np.ndarray:
     return np.stack([u, np.cross(a, u)])
 
 
-def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray,
-                 max_outside: float = 0.05) -> tuple[float, float, np.ndarray]:
+def anisotropy(xy: np.ndarray) -> float:
+    """sqrt(least / greatest eigenvalue) of the covariance of 2D points ``xy`` (N, 2): 1 round, 0 a line."""
+    lo, hi = np.linalg.eigvalsh(np.cov(np.asarray(xy, float).T))
+    return float(np.sqrt(max(lo, 0.0) / hi)) if hi > 0 else 0.0
+
+
+def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray, max_outside: float = 0.05,
+                 min_spread: float | None = 0.5) -> tuple[float, float, np.ndarray]:
     """How nearly the surface normals' lines all meet one line along unit ``axis``.
 
     On a surface of revolution every normal lies in a plane through the axis, so its line meets the axis;
@@ -58,9 +64,13 @@ def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray,
     normal line through ``p`` to the axis through ``c`` is ``(p - c)·w``: linear in ``c``, fitted by
     iteratively reweighted least squares. The points left out must be a cap on the axis: no more than
     ``max_outside`` of all points may lie farther from it than 1.25 times the side's 95th percentile radius
-    (a spoon's bowl is nearly round; its flat handle is no lid). Returns (median distance / median radius,
-    the arc in degrees the points cover about the axis, the point of the axis nearest the points' mean);
-    ``inf`` when fewer than 30 points are usable or the cap test fails.
+    (a spoon's bowl is nearly round; its flat handle is no lid). And all points must spread about the axis as
+    the side turns around it: seen along the axis, the cloud's :func:`anisotropy` must be at least
+    ``min_spread`` times that of the side points' directions from the axis (a ring sector is as round as its
+    arc, whatever its radius; a flat handle held about its normal is a line across a round bowl; points beyond
+    the cap test's radius, flying pixels among them, are left out of both). Returns (median
+    distance / median radius, the arc in degrees the points cover about the axis, the point of the axis nearest
+    the points' mean); ``inf`` when fewer than 30 points are usable or the cap or the spread test fails.
     """
     w = np.cross(normals, axis)
     nw = np.linalg.norm(w, axis=1)
@@ -82,9 +92,12 @@ def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray,
     gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
     arc = float(np.degrees(2 * np.pi - gaps.max()))
     centre = c0 + x @ B
-    rad_all = np.linalg.norm(((points - centre) @ B.T), axis=1)
-    outside = (~side & (rad_all > 1.25 * np.quantile(rad, 0.95))).mean()
-    if outside > max_outside:
+    xy = (points - centre) @ B.T
+    near = np.linalg.norm(xy, axis=1) <= 1.25 * np.quantile(rad, 0.95)
+    if (~side & ~near).mean() > max_outside:
+        return float("inf"), arc, centre
+    turn = anisotropy(uv[near[side]] / np.maximum(rad[near[side]], 1e-12)[:, None])  # the side's directions
+    if min_spread is not None and anisotropy(xy[near]) < min_spread * turn:
         return float("inf"), arc, centre
     return float(np.median(np.abs(r)) / max(np.median(rad), 1e-9)), arc, centre
 
@@ -111,14 +124,16 @@ def _candidates(points: np.ndarray, normals: np.ndarray, normal: np.ndarray | No
 def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *, max_residual: float = 0.08,
                         min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
                         min_points: int = 100, prefer_normal: float = 0.3, roughness: float | None = None,
-                        roughness_ref: float = 0.009, roughness_gain: float = 2.0) -> Symmetry:
+                        roughness_ref: float = 0.009, roughness_gain: float = 2.0,
+                        min_spread: float | None = 0.5) -> Symmetry:
     """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
 
     ``normal``: the support plane's normal (first-frame camera coordinates), the likely axis of an object
     standing on it. Surface normals are estimated from at most ``normal_nn`` points within ``normal_radius``
     (m). An axis passes when the normals' lines meet it to within ``max_residual`` of the radius
-    (:func:`normal_lines`) over an arc of at least ``min_arc_deg``. ``spherical`` when all three principal
-    axes pass (the point is then the centre, where the three axes come nearest). The plane's normal is
+    (:func:`normal_lines`, whose spread test takes ``min_spread``) over an arc of at least ``min_arc_deg``.
+    ``spherical`` when all three principal axes pass (the point is then the centre, where the three axes come
+    nearest). The plane's normal is
     taken over a better-fitting axis when its residual is within ``prefer_normal`` (relative) of that one's:
     depth noise tilts the best of the candidates, 10 degrees apart, by one step more often than an object
     standing on the table is tilted. ``max_residual`` 0.08 (0.07 until stop 25) passes a bottle whose
@@ -147,7 +162,8 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius, max_nn=normal_nn))
     nrm = np.asarray(pc.normals)
     cands = _candidates(pts, nrm, normal)  # the plane normal, where given, comes after the normals' 3 directions
-    scores = [normal_lines(pts, nrm, a / np.linalg.norm(a)) for a in cands]  # (residual, arc, point) per axis
+    scores = [normal_lines(pts, nrm, a / np.linalg.norm(a), min_spread=min_spread)
+              for a in cands]  # (residual, arc, centre) per axis
     verdict = partial(_verdict, scores, cands, tight=max_residual, min_arc_deg=min_arc_deg,
                       normal_at=3 if normal is not None else None, prefer_normal=prefer_normal)
     tight = verdict(max_residual)

@@ -102,6 +102,29 @@ def test_normal_lines_meet_a_cylinders_axis_not_a_boxs():
     assert res > 0.2
 
 
+def _ring(arc_deg=360.0, r=0.03, n=400, rng=None):
+    """A short band of a cylinder about z, over ``arc_deg`` of its turn, with its outward normals."""
+    rng = rng or np.random.default_rng(3)
+    a = rng.uniform(0, np.radians(arc_deg), n)
+    return np.stack([r * np.cos(a), r * np.sin(a), rng.uniform(0, 0.01, n)], 1), np.stack([np.cos(a), np.sin(a),
+                                                                                            np.zeros(n)], 1)
+
+
+def test_a_flat_bar_across_a_ring_fails_the_spread_test_a_ring_sector_passes():
+    z = np.array([0, 0, 1.0])
+    rng = np.random.default_rng(4)
+    ring, ring_n = _ring()
+    bar = np.stack([rng.uniform(-0.035, 0.035, 3000), rng.uniform(-0.003, 0.003, 3000), np.full(3000, 0.01)], 1)
+    p, n = np.concatenate([ring, bar]), np.concatenate([ring_n, np.tile(z, (3000, 1))])
+    assert normal_lines(p, n, z, min_spread=None)[0] < 1e-6  # the cap test lets a bar inside the ring through
+    assert normal_lines(p, n, z)[0] == float("inf")  # seen along the axis it is a line; the ring turns all round
+    for arc in (120.0, 200.0):  # a can the hand half hides: a sector is as round as its arc
+        assert normal_lines(*_ring(arc), z)[0] < 1e-6
+    flying = np.tile([0.3, 0.0, 0.005], (12, 1))  # 3 % of the points far off (the cap test allows 5 %)
+    p, n = np.concatenate([ring, flying]), np.concatenate([ring_n, np.tile(z, (12, 1))])
+    assert normal_lines(p, n, z)[0] < 1e-6  # left out of the spread, which they would stretch into a line
+
+
 def test_the_plane_normal_is_preferred_within_its_margin_and_only_there():
     R, _ = _camera()
     pts, _ = _seen_from_above(_cylinder())
