@@ -133,7 +133,9 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
     (m). An axis passes when the normals' lines meet it to within ``max_residual`` of the radius
     (:func:`normal_lines`, whose spread test takes ``min_spread``) over an arc of at least ``min_arc_deg``.
     ``spherical`` when all three principal axes pass (the point is then the centre, where the three axes come
-    nearest). The plane's normal is
+    nearest). ``min_spread`` 0.7 (stop 48): the surfaces of revolution the test marks score 0.91 or more on
+    the first frames of tuning and diagnosis clips (exact to 5 % depth error) and raw takes (exact to 2 %),
+    mugs 0.74 or more, spoons 0.29 (one held up) to 0.86. The plane's normal is
     taken over a better-fitting axis when its residual is within ``prefer_normal`` (relative) of that one's:
     depth noise tilts the best of the candidates, 10 degrees apart, by one step more often than an object
     standing on the table is tilted. ``max_residual`` 0.08 (0.07 until stop 25) passes a bottle whose
