@@ -320,7 +320,8 @@ def pixel_index(uv: np.ndarray, shape: tuple[int, ...]) -> tuple[np.ndarray, np.
     Pixel centres lie at integer coordinates (OpenCV), so pixel ``(u, v)`` covers ``[u - 0.5, u + 0.5) x
     [v - 0.5, v + 0.5)``; ``inside``: the point lies in an image of ``shape`` ``(H, W, ...)``, NaN (behind
     the camera, :func:`project`) never. The indices are clipped into the image, so that they index it
-    wherever ``inside`` is False too: every stage that reads an image at projected points asks this.
+    wherever ``inside`` is False too. The stages that read the pixel under a projected point ask this (bilinear
+    samplers, which need the neighbours, keep their own margins).
     """
     uv = _check_last(uv, (2,), "uv")
     H, W = shape[:2]

@@ -19,6 +19,8 @@ import numpy as np
 
 from egotraj_data.schema import QUALITIES
 
+MIN_SPREAD = 0.7  # the spread test's limit (normal_lines; chosen at stop 48, see rotational_symmetry)
+
 
 @dataclass(frozen=True)
 class Symmetry:
@@ -55,7 +57,7 @@ def anisotropy(xy: np.ndarray) -> float:
 
 
 def normal_lines(points: np.ndarray, normals: np.ndarray, axis: np.ndarray, max_outside: float = 0.05,
-                 min_spread: float | None = 0.7) -> tuple[float, float, np.ndarray]:
+                 min_spread: float | None = MIN_SPREAD) -> tuple[float, float, np.ndarray]:
     """How nearly the surface normals' lines all meet one line along unit ``axis``.
 
     On a surface of revolution every normal lies in a plane through the axis, so its line meets the axis;
@@ -125,7 +127,7 @@ def rotational_symmetry(points: np.ndarray, normal: np.ndarray | None = None, *,
                         min_arc_deg: float = 90.0, normal_radius: float = 0.02, normal_nn: int = 150,
                         min_points: int = 100, prefer_normal: float = 0.3, roughness: float | None = None,
                         roughness_ref: float = 0.009, roughness_gain: float = 2.0,
-                        min_spread: float | None = 0.7) -> Symmetry:
+                        min_spread: float | None = MIN_SPREAD) -> Symmetry:
     """Whether the object cloud ``points`` (N, 3) is a surface of revolution, and about which axis.
 
     ``normal``: the support plane's normal (first-frame camera coordinates), the likely axis of an object
