@@ -93,15 +93,24 @@ def _ring(mask: np.ndarray, outer: int, inner: int) -> np.ndarray:
 
 
 def plane_roughness(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, float], mask0: np.ndarray, *,
-                    inner_px: int = 4, outer_px: int = 60, max_rel: float = 0.15, min_pixels: int = 200) -> float:
+                    inner_px: int = 4, outer_px: int = 60, max_rel: float = 0.15, min_pixels: int = 200,
+                    iters: int = 10) -> float:
     """How far a depth map bends a flat table near the object: a measure of its error's level there.
 
     The pixels ``inner_px`` to ``outer_px`` around the object ``mask0`` that lie within ``max_rel`` (relative)
     of the support plane ``(n, d)`` (first-frame coordinates, metres) get a least-squares plane of their own;
     the result is the robust spread (1.4826 times the median absolute deviation) of their relative distance
     to it. A flat table read by exact depth gives 0; the smooth scale field of a monocular estimate bends it,
-    and bends the object beside it the same way. Only the selection uses ``plane``, so a metric plane and the
-    depth's own give the same figure. NaN with fewer than ``min_pixels`` such pixels.
+    and bends the object beside it the same way. NaN with fewer than ``min_pixels`` such pixels.
+
+    The plane is refitted on the points within 3 robust sigmas, until they stay the same (at most ``iters``
+    times): clutter on the table is no part of its bend. The first points are those within 3 robust sigmas
+    of ``plane`` itself, about their median distance from it (so a metric plane and the depth's own give the
+    same figure), not all of them: a least-squares plane through the clutter too is tilted, and then what
+    lies within 3 of its sigmas is a mix that never comes clean. On diagnosis takes read with exact depth,
+    where the figure should be about 0, a jar under a lid and boxes beside a bowl at a table's edge gave
+    3.0 % and 5.7 %, and the object's own scale fit (:mod:`object_scale`), weighed against that, put the
+    first frame 2.1 and 2.3 cm off; from the plane's points, 0.02 % and 0.03 %, and 0.06 and 0.13 cm.
     """
     n, d = np.asarray(plane[0], float), float(plane[1])
     pts, valid = backproject_depth(np.nan_to_num(depth0, nan=0.0), K)
@@ -109,12 +118,18 @@ def plane_roughness(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, 
         near = valid & _ring(mask0, outer_px, inner_px) & (np.abs((pts @ n - d) / d) < max_rel)
     if near.sum() < min_pixels:
         return float("nan")
-    P, inl = pts[near], np.ones(int(near.sum()), bool)
-    for _ in range(4):  # refit on the points within 3 robust sigmas: clutter on the table is no part of its bend
+    P = pts[near]
+    r = (P @ n - d) / abs(d)
+    r = r - np.median(r)
+    inl = np.abs(r) <= 3 * 1.4826 * np.median(np.abs(r))
+    for _ in range(iters):
         n, d = _plane_lsq(P[inl])
         r = (P @ n - d) / abs(d)
         sigma = 1.4826 * np.median(np.abs(r[inl]))
-        inl = np.abs(r) <= 3 * sigma  # <=: a spread of 0 (a table read exactly) keeps its points
+        new = np.abs(r) <= 3 * sigma  # <=: a spread of 0 (a table read exactly) keeps its points
+        if (new == inl).all():
+            break
+        inl = new
     return float(sigma)
 
 

@@ -309,6 +309,9 @@ def test_plane_roughness_measures_how_far_the_depth_bends_the_table():
     clutter[40:60, 100:130] *= 0.9  # a jar on the table, 4-5 cm tall, beside the object
     assert plane_roughness(exact, K, plane, mask) < 1e-6
     assert plane_roughness(clutter, K, plane, mask) < 1e-6  # not part of the table's bend
+    crowded = exact.copy()  # a box 1-2 cm tall over 43 % of the ring: a plane through all of it is tilted
+    crowded[:, :70] *= 0.97
+    assert plane_roughness(crowded, K, plane, mask) < 1e-6  # (it was 1.1 % when the first fit took every point)
     r1, r3 = (plane_roughness(exact * (1 + a * bumps), K, plane, mask) for a in (0.01, 0.03))
     assert 0.003 < r1 < 0.012 and 2.5 < r3 / r1 < 3.5, (r1, r3)
     assert np.isnan(plane_roughness(exact, K, plane, np.ones_like(mask)))  # no table around the object
