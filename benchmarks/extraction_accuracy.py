@@ -139,7 +139,11 @@ def run_one(job: tuple) -> list[dict]:
     depth = {"backend": "oracle", "params": {"noise_level": level, "seed": seed,
                                               "family": "heldout" if protocol == "heldout" else "tuning"}}
     over = {**extra, "depth": depth}
-    rows = (clip_runs if source == "clip" else raw_runs)(Path(work), protocol, seed, size, mode, preset, over, lead_in)
+    if source == "clip":
+        rows = clip_runs(Path(work), protocol, seed, size, mode, preset, over, lead_in)
+    else:  # "egoexo4d", or "egoexo4d-ffv1": its MP4 in another codec (--video-codec)
+        codec = source.partition("-")[2] or "mp4v"
+        rows = raw_runs(Path(work), protocol, seed, size, mode, preset, over, lead_in, codec)
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(".tmp")
     tmp.write_text(json.dumps(rows))
@@ -207,24 +211,26 @@ def clip_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset
 
 
 def raw_runs(work: Path, protocol: str, seed: int, size: int, mode: str, preset: str, over: dict,
-             lead_in: float) -> list[dict]:
+             lead_in: float, codec: str = "mp4v") -> list[dict]:
     """A raw Ego-Exo4D root of one take, read as a build reads it: one run per description.
 
     The take is rendered through Aria's fisheye into an MP4 with MPS poses and ``timesync.csv``; the reader
     undistorts, windows (t ± 2 s) and times the frames, and the sidecar's depth and instances are mapped
     into its pixels for the oracle backends, as a build does (``builders/build.py``). ``given``: the
     cameras from MPS; ``registration``: estimated. The lead-in comes from the window (``lead_in_s`` of the
-    preset), not from ``lead_in``.
+    preset), not from ``lead_in``. ``codec``: the MP4's (``TakeConfig.video_codec``); a take in another codec
+    than ``mp4v`` is rendered to its own directory.
     """
     from egotraj_builders.build import BuildConfig, attach_truth, pipeline_config
     from egotraj_builders.readers.egoexo4d import EgoExo4DReader
     from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d
     from egotraj_builders.synthetic.sidecar import Sidecar
 
-    d = work / f"{protocol}-egoexo4d{seed}"
+    d = work / f"{protocol}-egoexo4d{seed}{'' if codec == 'mp4v' else '-' + codec}"
     if not (d / "takes.json").exists():
         tmp = work / f".{d.name}.{os.getpid()}.tmp"  # another process may render the same take
-        write_egoexo4d(tmp, 1, seed, TakeConfig(width=size, height=size, scene=protocol), progress=False)
+        write_egoexo4d(tmp, 1, seed, TakeConfig(width=size, height=size, scene=protocol, video_codec=codec),
+                       progress=False)
         try:
             tmp.rename(d)
         except OSError:  # it did first: same bytes
@@ -305,6 +311,8 @@ def main() -> None:
     ap.add_argument("--source", choices=("clip", "egoexo4d"), default="clip", help="clip: the synthetic clip layout "
                     "(pinhole, the take's camera); egoexo4d: a raw root in the release's format per seed (fisheye MP4, "
                     "MPS poses, timesync), read by the build's reader, one run per description")
+    ap.add_argument("--video-codec", choices=("mp4v", "ffv1"), default="mp4v", help="egoexo4d: the MP4's codec, "
+                    "mp4v (lossy, as the release's video is) or ffv1 (lossless: what the codec costs the methods)")
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")
     ap.add_argument("--set", choices=sorted(TUNING_SETS), default=None, help="a named tuning seed list instead "
@@ -328,7 +336,8 @@ def main() -> None:
     seeds = args.seeds or (TUNING_SETS[args.set] if args.set else list(range(first, first + args.clips)))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
-    jobs = [(str(work), args.source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
+    source = args.source if args.video_codec == "mp4v" or args.source == "clip" else f"{args.source}-{args.video_codec}"
+    jobs = [(str(work), source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
             for lv in args.levels for m in args.modes for s in seeds]  # seeds inner: runs at once are on other clips
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(tqdm(pool.map(run_one, jobs), total=len(jobs), desc="extract"))
@@ -336,7 +345,8 @@ def main() -> None:
     for job, rs in zip(jobs, results):
         rows.setdefault((job[5], job[6]), []).extend(rs)
     label = "held out (no method choice made on these)" if args.protocol == "heldout" else "tuning seeds"
-    what = "clips" if args.source == "clip" else "raw Ego-Exo4D takes (fisheye MP4, MPS; a run per description)"
+    what = "clips" if args.source == "clip" else \
+        f"raw Ego-Exo4D takes (fisheye MP4 in {args.video_codec}, MPS; a run per description)"
     lead = f"lead-in {args.lead_in:g} s" if args.source == "clip" else "the window's lead-in"
     print(f"{args.protocol}: {len(seeds)} {what} (seeds {_ranges(seeds)}, {label}) at {args.size}², preset "
           f"{args.preset}{' + ' + json.dumps(args.override) if args.override else ''}, {lead}, "

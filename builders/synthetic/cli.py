@@ -27,6 +27,8 @@ def add_args(p: argparse.ArgumentParser) -> None:
                        help="grounded descriptions: 'to the left', 'clockwise', 'towards himself' decide the motion")
         if name == "egoexo4d":
             q.add_argument("--actions", type=int, default=2, help="described actions per take (default 2)")
+            q.add_argument("--video-codec", choices=("mp4v", "ffv1"), default="mp4v",
+                           help="the MP4's codec: mp4v (lossy, default) or ffv1 (lossless: what the codec costs)")
         if name == "clip":
             q.add_argument("--fps", type=float, default=20.0)
             q.add_argument("--depth-noise", type=float, default=0.0,
@@ -49,8 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
         from egotraj_builders.synthetic.egoexo4d_layout import write_egoexo4d
 
-        summary = write_egoexo4d(args.out, args.count, args.seed, replace(cfg, actions=args.actions),
-                                 progress=not args.quiet)
+        cfg = replace(cfg, actions=args.actions, video_codec=args.video_codec)
+        summary = write_egoexo4d(args.out, args.count, args.seed, cfg, progress=not args.quiet)
         print(f"wrote {len(summary['takes'])} takes to {args.out}")
     elif args.layout == "hot3d":
         from egotraj_builders.synthetic.hot3d_layout import write_hot3d

@@ -169,7 +169,8 @@ def _write_take_media(out: Path, entry: dict, take, cam: str, progress: bool) ->
                      sensor=sensor)
     _write_mps(take_dir / "trajectory", take)
     _write_timesync(out / entry["capture"]["root_dir"] / "timesync.csv", take, cam, entry)
-    video = Mp4Writer(take_dir / "frame_aligned_videos" / f"{cam}_{RGB_STREAM}.mp4", (size, size), c.fps)
+    video = Mp4Writer(take_dir / "frame_aligned_videos" / f"{cam}_{RGB_STREAM}.mp4", (size, size), c.fps,
+                      c.video_codec)
     try:
         for i in tqdm(range(take.n_frames), desc=f"render {entry['take_name']}", leave=False, disable=not progress):
             frame = take.render(i, renderer, sensor[i])

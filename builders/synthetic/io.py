@@ -32,19 +32,27 @@ def write_bytes(path: Path, data: bytes) -> None:
 
 
 class Mp4Writer:
-    """MPEG-4 Part 2 video through OpenCV's bundled FFmpeg (``mp4v``), 30 fps by default.
+    """An MP4 through OpenCV's bundled FFmpeg, 30 fps by default: MPEG-4 Part 2 (``mp4v``) or lossless FFV1.
 
-    Measured on the synthetic texture: mean luma error about 2 grey levels; colour errs more, since the
-    video is 4:2:0 like the real Ego-Exo4D MP4s.
+    ``mp4v``: measured on the synthetic texture, mean luma error about 2 grey levels; colour errs more, since
+    the video is 4:2:0 like the real Ego-Exo4D MP4s. A key frame in every 12. Its motion compensation biases what
+    the pixels say of parallax: on a diagnosis take at exact depth the photometric plane came out 1.2 % too far
+    from this MP4, and 0.14 % too near from the same frames in FFV1 (``benchmarks/README.md``, stop 49).
+    ``ffv1``: lossless, every frame exactly as rendered, to tell what the codec costs from what the methods do.
     """
 
-    def __init__(self, path: Path, size: tuple[int, int], fps: float = 30.0):
+    CODECS = ("mp4v", "ffv1")
+
+    def __init__(self, path: Path, size: tuple[int, int], fps: float = 30.0, codec: str = "mp4v"):
         import cv2
 
+        if codec not in self.CODECS:
+            raise ValueError(f"{path}: video codec must be one of {self.CODECS}, got {codec!r}")
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+        self._w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec.upper() if codec == "ffv1" else codec),
+                                  fps, size)
         if not self._w.isOpened():
-            raise RuntimeError(f"{path}: OpenCV cannot open an MPEG-4 writer")
+            raise RuntimeError(f"{path}: OpenCV cannot open a {codec} writer")
 
     def write(self, rgb: np.ndarray) -> None:
         """Append one (H, W, 3) uint8 RGB frame."""

@@ -89,6 +89,9 @@ class TakeConfig:
     # object mix, tilted tables, objects on risers, symmetric objects turned about their axis: see
     # synthetic/heldout.py); held-out scenes are for reporting only
     scene: str = "tuning"
+    # the Ego-Exo4D layout's MP4: "mp4v" (lossy, as OpenCV's FFmpeg writes MPEG-4) or "ffv1" (lossless, to measure
+    # what the codec costs; synthetic/io.py's Mp4Writer)
+    video_codec: str = "mp4v"
 
 
 @dataclass

@@ -112,6 +112,25 @@ def test_mp4_decodes_rotated_with_expected_frames(egoexo):
     assert np.abs(grey(frames[10][..., ::-1]) - sensor).mean() > 2 * np.abs(undone - sensor).mean()
 
 
+def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path):
+    from egotraj_builders.synthetic.io import Mp4Writer
+
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(3)]  # noise: no codec keeps it
+    for codec in Mp4Writer.CODECS:
+        w = Mp4Writer(tmp_path / f"{codec}.mp4", (32, 24), codec=codec)
+        for f in frames:
+            w.write(f)
+        w.close()
+        cap, back = cv2.VideoCapture(str(tmp_path / f"{codec}.mp4")), []
+        while (got := cap.read())[0]:
+            back.append(got[1][..., ::-1])
+        err = max(np.abs(a.astype(int) - b).max() for a, b in zip(frames, back))
+        assert len(back) == 3 and (err == 0) == (codec == "ffv1"), (codec, err)
+    with pytest.raises(ValueError, match=r"bad\.mp4.*h264"):
+        Mp4Writer(tmp_path / "bad.mp4", (32, 24), codec="h264")
+
+
 def test_byte_identical_reruns(tmp_path):
     cfg = replace(SMALL, actions=1)
     a, b = tmp_path / "a", tmp_path / "b"
