@@ -53,6 +53,7 @@ from egotraj_builders.clip_dir import read_clip
 from egotraj_builders.config import load_config
 from egotraj_builders.pipeline import extract
 from egotraj_builders.synthetic.clip_layout import write_clip
+from egotraj_builders.synthetic.io import VIDEO_CODECS
 from egotraj_builders.synthetic.noise import MonocularDepthNoise
 from egotraj_builders.synthetic.world import TakeConfig
 from scipy.spatial.transform import Rotation
@@ -311,7 +312,7 @@ def main() -> None:
     ap.add_argument("--source", choices=("clip", "egoexo4d"), default="clip", help="clip: the synthetic clip layout "
                     "(pinhole, the take's camera); egoexo4d: a raw root in the release's format per seed (fisheye MP4, "
                     "MPS poses, timesync), read by the build's reader, one run per description")
-    ap.add_argument("--video-codec", choices=("mp4v", "ffv1"), default="mp4v", help="egoexo4d: the MP4's codec, "
+    ap.add_argument("--video-codec", choices=tuple(VIDEO_CODECS), default="mp4v", help="egoexo4d: the MP4's codec, "
                     "mp4v (lossy, as the release's video is) or ffv1 (lossless: what the codec costs the methods)")
     ap.add_argument("--clips", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="+", default=None, help="these seeds instead of the protocol's first")

@@ -122,7 +122,7 @@ def plane_roughness(depth0: np.ndarray, K: np.ndarray, plane: tuple[np.ndarray, 
     r = (P @ n - d) / abs(d)
     r = r - np.median(r)
     inl = np.abs(r) <= 3 * 1.4826 * np.median(np.abs(r))
-    for _ in range(iters):
+    for _ in range(max(iters, 1)):
         n, d = _plane_lsq(P[inl])
         r = (P @ n - d) / abs(d)
         sigma = 1.4826 * np.median(np.abs(r[inl]))

@@ -8,6 +8,8 @@ from pathlib import Path
 
 def add_args(p: argparse.ArgumentParser) -> None:
     """Arguments of ``egotraj synth``."""
+    from egotraj_builders.synthetic.io import VIDEO_CODECS
+
     sub = p.add_subparsers(dest="layout", metavar="LAYOUT", required=True)
     for name, count, help_ in (("egoexo4d", "--takes", "takes in the Ego-Exo4D layout"),
                                ("hot3d", "--clips", "clips in the HOT3D-Clips layout"),
@@ -27,7 +29,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
                        help="grounded descriptions: 'to the left', 'clockwise', 'towards himself' decide the motion")
         if name == "egoexo4d":
             q.add_argument("--actions", type=int, default=2, help="described actions per take (default 2)")
-            q.add_argument("--video-codec", choices=("mp4v", "ffv1"), default="mp4v",
+            q.add_argument("--video-codec", choices=tuple(VIDEO_CODECS), default="mp4v",
                            help="the MP4's codec: mp4v (lossy, default) or ffv1 (lossless: what the codec costs)")
         if name == "clip":
             q.add_argument("--fps", type=float, default=20.0)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 JPEG_QUALITY = 95
+VIDEO_CODECS = {"mp4v": "mp4v", "ffv1": "FFV1"}  # :class:`Mp4Writer`'s codecs -> OpenCV's four-character codes
 
 
 def write_json(path: Path, obj) -> None:
@@ -41,16 +42,13 @@ class Mp4Writer:
     ``ffv1``: lossless, every frame exactly as rendered, to tell what the codec costs from what the methods do.
     """
 
-    CODECS = ("mp4v", "ffv1")
-
     def __init__(self, path: Path, size: tuple[int, int], fps: float = 30.0, codec: str = "mp4v"):
         import cv2
 
-        if codec not in self.CODECS:
-            raise ValueError(f"{path}: video codec must be one of {self.CODECS}, got {codec!r}")
+        if codec not in VIDEO_CODECS:
+            raise ValueError(f"{path}: video codec must be one of {tuple(VIDEO_CODECS)}, got {codec!r}")
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec.upper() if codec == "ffv1" else codec),
-                                  fps, size)
+        self._w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*VIDEO_CODECS[codec]), fps, size)
         if not self._w.isOpened():
             raise RuntimeError(f"{path}: OpenCV cannot open a {codec} writer")
 

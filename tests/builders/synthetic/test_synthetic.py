@@ -113,11 +113,11 @@ def test_mp4_decodes_rotated_with_expected_frames(egoexo):
 
 
 def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path):
-    from egotraj_builders.synthetic.io import Mp4Writer
+    from egotraj_builders.synthetic.io import VIDEO_CODECS, Mp4Writer
 
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in range(3)]  # noise: no codec keeps it
-    for codec in Mp4Writer.CODECS:
+    for codec in VIDEO_CODECS:
         w = Mp4Writer(tmp_path / f"{codec}.mp4", (32, 24), codec=codec)
         for f in frames:
             w.write(f)
