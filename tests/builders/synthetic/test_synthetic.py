@@ -131,6 +131,27 @@ def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path)
         Mp4Writer(tmp_path / "bad.mp4", (32, 24), codec="h264")
 
 
+def test_a_lossless_take_holds_the_rendered_frames_and_the_same_truth(tmp_path, egoexo):
+    from egotraj_builders.synthetic import aria_device as aria
+    from egotraj_builders.synthetic.render import Renderer
+
+    lossy, _ = egoexo
+    out = tmp_path / "ffv1"
+    write_egoexo4d(out, 3, seed=11, config=replace(SMALL, video_codec="ffv1"), progress=False)
+    take = json.loads((out / "takes.json").read_text())[0]
+    gt = json.loads((out / "ground_truth" / take["take_name"] / "gt.json").read_text())
+    cap = cv2.VideoCapture(str(out / gt["video"]))
+    for _ in range(11):
+        ok, frame = cap.read()
+    tk = sample_take(gt["seed"], SMALL)
+    fish = Renderer(np.eye(3), 64, 64, ss=SMALL.supersample, fisheye=aria.rgb_params(64),
+                    valid_radius=aria.RGB_VALID_RADIUS_1408 * 64 / 1408)
+    sensor = tk.render(10, fish, aria.sensor_poses(tk.camera[10])).rgb
+    assert ok and np.array_equal(np.rot90(frame[..., ::-1], k=1), sensor)  # frame 10, exactly as rendered
+    same = {k: v for k, v in tree_digest(out).items() if not k.endswith(".mp4")}
+    assert same == {k: v for k, v in tree_digest(lossy).items() if not k.endswith(".mp4")}  # only the video differs
+
+
 def test_byte_identical_reruns(tmp_path):
     cfg = replace(SMALL, actions=1)
     a, b = tmp_path / "a", tmp_path / "b"
