@@ -331,13 +331,15 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     work = args.workdir or Path(tempfile.mkdtemp(prefix="egotraj-acc-"))
+    if args.video_codec != "mp4v" and args.source == "clip":
+        raise SystemExit("--video-codec is the raw takes' MP4 (--source egoexo4d); the clip layout stores frames")
     if args.set and (args.seeds or args.protocol != "tuning"):
         raise SystemExit("--set names tuning seeds: use it with --protocol tuning and without --seeds")
     first = FIRST_SEED[args.protocol]
     seeds = args.seeds or (TUNING_SETS[args.set] if args.set else list(range(first, first + args.clips)))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
-    source = args.source if args.video_codec == "mp4v" or args.source == "clip" else f"{args.source}-{args.video_codec}"
+    source = args.source if args.video_codec == "mp4v" else f"{args.source}-{args.video_codec}"
     jobs = [(str(work), source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
             for lv in args.levels for m in args.modes for s in seeds]  # seeds inner: runs at once are on other clips
     with ProcessPoolExecutor(args.jobs) as pool:
