@@ -85,31 +85,44 @@ def test_egoexo4d_layout_has_the_real_keys(egoexo):
     assert set(summary["val"]) <= set(summary["takes"])
 
 
-def test_mp4_decodes_rotated_with_expected_frames(egoexo):
-    out, _ = egoexo
+def _decoded(path: Path) -> list[np.ndarray]:
+    """Every frame of the video at ``path``, RGB."""
+    cap, frames = cv2.VideoCapture(str(path)), []
+    while (got := cap.read())[0]:
+        frames.append(got[1][..., ::-1])
+    return frames
+
+
+def _first_take_video(out: Path) -> tuple[dict, list[np.ndarray]]:
+    """The first take's ``gt.json`` and its MP4's frames (RGB), as written to ``out``."""
     take = json.loads((out / "takes.json").read_text())[0]
     gt = json.loads((out / "ground_truth" / take["take_name"] / "gt.json").read_text())
-    cap = cv2.VideoCapture(str(out / gt["video"]))
-    frames = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
-        frames.append(f)
-    assert len(frames) == gt["n_frames"] == round(gt["fps"] * (2.5 + 2.0 + 2.5))
-    assert frames[0].shape == (64, 64, 3) and cap.get(cv2.CAP_PROP_FPS) == pytest.approx(30.0)
-    # the MP4 is the fisheye sensor image rotated 90 degrees clockwise: undo it and compare with a re-render
+    return gt, _decoded(out / gt["video"])
+
+
+def _sensor_frame(seed: int, i: int) -> np.ndarray:
+    """Frame ``i`` of the take ``seed`` (``SMALL``) rendered again through the fisheye sensor, RGB."""
     from egotraj_builders.synthetic import aria_device as aria
     from egotraj_builders.synthetic.render import Renderer
 
-    tk = sample_take(gt["seed"], replace(SMALL))
-    grey = lambda im: cv2.cvtColor(np.ascontiguousarray(im), cv2.COLOR_RGB2GRAY).astype(int)  # noqa: E731
+    tk = sample_take(seed, SMALL)
     fish = Renderer(np.eye(3), 64, 64, ss=SMALL.supersample, fisheye=aria.rgb_params(64),
                     valid_radius=aria.RGB_VALID_RADIUS_1408 * 64 / 1408)
-    sensor = grey(tk.render(10, fish, aria.sensor_poses(tk.camera[10])).rgb)
-    undone = grey(np.rot90(frames[10][..., ::-1], k=1))
+    return tk.render(i, fish, aria.sensor_poses(tk.camera[i])).rgb
+
+
+def test_mp4_decodes_rotated_with_expected_frames(egoexo):
+    out, _ = egoexo
+    gt, frames = _first_take_video(out)
+    assert len(frames) == gt["n_frames"] == round(gt["fps"] * (2.5 + 2.0 + 2.5))
+    cap = cv2.VideoCapture(str(out / gt["video"]))
+    assert frames[0].shape == (64, 64, 3) and cap.get(cv2.CAP_PROP_FPS) == pytest.approx(30.0)
+    # the MP4 is the fisheye sensor image rotated 90 degrees clockwise: undo it and compare with a re-render
+    grey = lambda im: cv2.cvtColor(np.ascontiguousarray(im), cv2.COLOR_RGB2GRAY).astype(int)  # noqa: E731
+    sensor = grey(_sensor_frame(gt["seed"], 10))
+    undone = grey(np.rot90(frames[10], k=1))
     assert np.abs(undone - sensor).mean() < 5  # lossy 4:2:0 video, same picture
-    assert np.abs(grey(frames[10][..., ::-1]) - sensor).mean() > 2 * np.abs(undone - sensor).mean()
+    assert np.abs(grey(frames[10]) - sensor).mean() > 2 * np.abs(undone - sensor).mean()
 
 
 def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path):
@@ -122,9 +135,7 @@ def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path)
         for f in frames:
             w.write(f)
         w.close()
-        cap, back = cv2.VideoCapture(str(tmp_path / f"{codec}.mp4")), []
-        while (got := cap.read())[0]:
-            back.append(got[1][..., ::-1])
+        back = _decoded(tmp_path / f"{codec}.mp4")
         err = max(np.abs(a.astype(int) - b).max() for a, b in zip(frames, back))
         assert len(back) == 3 and (err == 0) == (codec == "ffv1"), (codec, err)
     with pytest.raises(ValueError, match=r"bad\.mp4.*h264"):
@@ -132,22 +143,11 @@ def test_ffv1_video_keeps_every_frame_exactly_and_a_bad_codec_is_named(tmp_path)
 
 
 def test_a_lossless_take_holds_the_rendered_frames_and_the_same_truth(tmp_path, egoexo):
-    from egotraj_builders.synthetic import aria_device as aria
-    from egotraj_builders.synthetic.render import Renderer
-
     lossy, _ = egoexo
     out = tmp_path / "ffv1"
     write_egoexo4d(out, 3, seed=11, config=replace(SMALL, video_codec="ffv1"), progress=False)
-    take = json.loads((out / "takes.json").read_text())[0]
-    gt = json.loads((out / "ground_truth" / take["take_name"] / "gt.json").read_text())
-    cap = cv2.VideoCapture(str(out / gt["video"]))
-    for _ in range(11):
-        ok, frame = cap.read()
-    tk = sample_take(gt["seed"], SMALL)
-    fish = Renderer(np.eye(3), 64, 64, ss=SMALL.supersample, fisheye=aria.rgb_params(64),
-                    valid_radius=aria.RGB_VALID_RADIUS_1408 * 64 / 1408)
-    sensor = tk.render(10, fish, aria.sensor_poses(tk.camera[10])).rgb
-    assert ok and np.array_equal(np.rot90(frame[..., ::-1], k=1), sensor)  # frame 10, exactly as rendered
+    gt, frames = _first_take_video(out)
+    assert np.array_equal(np.rot90(frames[10], k=1), _sensor_frame(gt["seed"], 10))  # exactly as rendered
     same = {k: v for k, v in tree_digest(out).items() if not k.endswith(".mp4")}
     assert same == {k: v for k, v in tree_digest(lossy).items() if not k.endswith(".mp4")}  # only the video differs
 
