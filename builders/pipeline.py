@@ -21,7 +21,7 @@ from egotraj_builders.registry import REGISTRIES
 from egotraj_builders.stages import curate
 from egotraj_builders.stages.camera import dynamic_masks
 from egotraj_builders.stages.clouds import fused_at_rest, inner_pixels_at, off_surface, surface_centroid
-from egotraj_builders.stages.motion import MotionInputs
+from egotraj_builders.stages.motion_records import MotionInputs
 from egotraj_builders.stages.rotation import minimal_bbox
 from egotraj_builders.stages.support_plane import plane_roughness
 from egotraj_builders.stages.symmetry import lying_flat, rotational_symmetry
@@ -195,10 +195,12 @@ def extract(clip: Clip, cfg: PipelineConfig, *, progress=None) -> Extraction:
         sel = object_pixels(depth[0], seg.mask, flying_rel=cfg.flying_rel, flying_window=cfg.flying_window)
         pts0, rgb0 = object_cloud(clip, depth[0], sel)
         rest = _rest_depth(clip, cam.metric, lead_depth, depth[0], res.depth0, seg.mask)
-        res.symmetry, shape = _symmetry(clip, res, seg.mask, pts0, cfg.curate.plane_contact_m,
+        plane = getattr(res.calibration, "plane", None)
+        rough = float("nan") if plane is None else plane_roughness(res.depth0, clip.K, plane, seg.mask)
+        res.symmetry, shape = _symmetry(plane, rough, pts0, cfg.curate.plane_contact_m,
                                         _rest_cloud(clip, cfg, rest, seg.mask))
         fit = _backend(cfg, "motion").fit(clip, MotionInputs(seg.mask, depth, tracks, cam.poses, seg.dynamic,
-                                                              pts0, rgb0, shape))
+                                                              pts0, rgb0, shape, rough))
         if fit.refuted:  # the motion showed the shape is no surface of revolution after all
             res.symmetry = replace(res.symmetry, quality="ok", axis=np.zeros(3), point=None, tight=None)
         if fit.motions is not None:
@@ -290,11 +292,13 @@ def _centroid(clip: Clip, cfg: PipelineConfig, depth0: np.ndarray, mask: np.ndar
     return surface_centroid(depth0, mask, sel, clip.K)
 
 
-def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, contact_m: float,
+def _symmetry(plane: tuple[np.ndarray, float] | None, rough: float, pts0: np.ndarray, contact_m: float,
               rest: np.ndarray | None = None):
     """The symmetry the sample is marked with, and the one the motion stage fits a turn about.
 
-    ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).
+    ``plane``: the support plane ``(n, d)`` (first-frame coordinates) or None; ``rough``: how far frame 0's depth
+    bends the table beside the object (:func:`~egotraj_builders.stages.support_plane.plane_roughness`; NaN:
+    unknown); ``pts0``: the first frame's object points. ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).
     ``rest``: the first-frame object points of the depth fused over the lead-in (:func:`_rest_cloud`), or None.
     The mark is taken on them where given (``PipelineConfig.symmetry_lead_in``); the motion's test keeps the
     first frame's own cloud, which the motion is fitted to.
@@ -306,9 +310,7 @@ def _symmetry(clip: Clip, res: Extraction, mask: np.ndarray, pts0: np.ndarray, c
     depth error, giving it the wider test too marked 13/14 and 7/13 symmetric objects instead of 9/14 and
     2/13, but took their rotation off the axis from 2.63° to 2.97° and from 4.30° to 4.84°.
     """
-    plane = getattr(res.calibration, "plane", None)
     normal = None if plane is None else plane[0]
-    rough = None if plane is None else plane_roughness(res.depth0, clip.K, plane, mask)
 
     def test(pts):
         mark = rotational_symmetry(pts, normal, roughness=rough)

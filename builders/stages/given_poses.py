@@ -1,13 +1,13 @@
 """Stage 4 from ground truth: the object's rigid motion from given object poses (HOT3D), no tracking.
 
 ``M(t) = O(t) O(0)⁻¹`` with ``O(t)`` the object's pose in first-frame camera coordinates (OpenCV axes, metres);
-the result is the :class:`~egotraj_builders.stages.motion.MotionFit` the tracked motion returns.
+the result is the :class:`~egotraj_builders.stages.motion_records.MotionFit` the tracked motion returns.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from egotraj_builders.stages.motion import MotionFit, MotionInputs
+from egotraj_builders.stages.motion_records import MotionFit, MotionInputs
 
 from egotraj_data.geometry import se3_inverse
 

@@ -17,14 +17,16 @@ from typing import Literal
 
 import numpy as np
 from egotraj_builders.stages.clouds import facing_normals, make_cloud
+from egotraj_builders.stages.motion_records import MotionFit, MotionInputs
 from egotraj_builders.stages.photometric_plane import blurred_greys
 from egotraj_builders.stages.refinement import GrowingModel, refine_step
 from egotraj_builders.stages.rotation import robust_kabsch, step_start
 from egotraj_builders.stages.symmetry import Symmetry
-from egotraj_builders.stages.track import Tracks, lift_tracks
+from egotraj_builders.stages.track import lift_tracks
 from egotraj_builders.stages.twist import (
     depth_residual,
     keep_twist,
+    occlusion_margin,
     photometric_cost,
     pose_by_photometry,
     pose_disagreement_deg,
@@ -39,49 +41,6 @@ from egotraj_data.geometry import geodesic_angle, se3, transform_points
 
 
 @dataclass
-class MotionInputs:
-    """What the motion stage reads besides the clip.
-
-    Attributes:
-        mask: (H, W) first-frame object mask. depth: (T, H, W) metres (calibrated).
-        tracks: the tracker's output. poses: (T, 4, 4) ``T_first_from_t``.
-        dynamic: (T, H, W) other moving pixels (hands) to keep out of the refinement targets, if known.
-        points, colors: (N, 3) first-frame object points (metres) and their RGB in [0, 1].
-        symmetry: the first-frame cloud's rotational symmetry (:mod:`~egotraj_builders.stages.symmetry`), if known.
-    """
-
-    mask: np.ndarray
-    depth: np.ndarray
-    tracks: Tracks
-    poses: np.ndarray
-    dynamic: np.ndarray | None
-    points: np.ndarray
-    colors: np.ndarray
-    symmetry: object = None
-
-
-@dataclass
-class MotionFit:
-    """The result of the rigid-motion fit.
-
-    ``motions`` (T, 4, 4) with ``p(t) = M(t) p(0)`` (None when the fit could not start: ``drop`` says why),
-    per step ``track_kept`` (fraction of the first frame's tracked points), the number of first-frame points
-    ``n_points``, per-step ``quality`` arrays, and ``support`` (T,): the refinement fitness where a
-    refinement against the first frame was accepted (what pins a step whose tracks were lost), or None.
-    ``refuted``: the motion showed that the object is not the surface of revolution its first-frame cloud
-    was taken for (:attr:`TrackedMotion.refute_share`); the fit is then that of an object that is not symmetric.
-    """
-
-    motions: np.ndarray | None
-    track_kept: np.ndarray
-    n_points: int
-    quality: dict = field(default_factory=dict)
-    support: np.ndarray | None = None
-    drop: str | None = None
-    refuted: bool = False
-
-
-@dataclass
 class _Look:
     """What :class:`TrackedMotion`'s photometric turn keeps from one step of a clip to the next."""
 
@@ -92,6 +51,7 @@ class _Look:
     turned: list = field(default_factory=list)  # the steps where a turn about the axis was fitted ...
     refused: list = field(default_factory=list)  # ... and those of them where the depth refused it
     disagree: dict = field(default_factory=dict)  # step -> the pixels' pose against the refinement's (degrees)
+    occlusion: float = 0.03  # what lies this much in front of a point (relative) hides it (:func:`occlusion_margin`)
 
 
 class TrackedMotion:
@@ -153,6 +113,11 @@ class TrackedMotion:
             rotation is fitted the same way, about its centre (15 tuning spheres at 2 %: GD 2.59° -> 1.72°).
         consistency_px: a refinement whose tracked points reproject worse than this (pixels) and twice the tracks'
             own fit is refused (it slid where the shape does not fix it). None (default): no test.
+        occlusion: ``(floor, sigmas, unknown)`` of :func:`~egotraj_builders.stages.twist.occlusion_margin`: in the
+            pixels' fits, a point of the object is hidden where the depth lies in front of it by more than
+            ``sigmas`` times the depth's roughness beside the object (``MotionInputs.depth_roughness``), at least
+            ``floor``; ``unknown`` where that is not known. Until stop 50 a fixed 3 %, which let a hand's pixels in
+            where the depth is exact.
     """
 
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,
@@ -162,8 +127,10 @@ class TrackedMotion:
                  symmetric_twist: Literal["photometric", "reprojection", "tracks", "refinement"] = "photometric",
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
-                 consistency_px: float | None = None, refute_share: float | None = 0.05, grow_deg: float | None = 30.0):
+                 consistency_px: float | None = None, refute_share: float | None = 0.05, grow_deg: float | None = 30.0,
+                 occlusion: tuple[float, float, float] = (0.01, 3.0, 0.03)):
         """Keep the parameters."""
+        self.occlusion = tuple(occlusion)
         self.refute_share, self.twist_depth_ratio, self.consistency_px = refute_share, twist_depth_ratio, consistency_px
         self.pose_polish_ratio, self.symmetric_twist = pose_polish_ratio, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
@@ -207,7 +174,7 @@ class TrackedMotion:
         fit_q, rmse_q, refined = np.zeros(T), np.full(T, np.nan), np.zeros(T)
         fit_q[0], rmse_q[0], refined[0] = 1.0, 0.0, 1.0
         reproj, refused = np.full(T, np.nan), np.zeros(T)
-        reproj[0], look = 0.0, _Look()
+        reproj[0], look = 0.0, _Look(occlusion=occlusion_margin(x.depth_roughness, *self.occlusion))
         model = GrowingModel.of(source, x.mask, x.depth[0], clip.K, self.refine_voxel, 3 * self.refine_max_dist,
                                 self.grow_deg)  # None without a source or grow_deg
         for t in range(1, T):
@@ -292,13 +259,13 @@ class TrackedMotion:
         key, M_key = look.key if self.twist_key_deg and look.key else (t - 1, M_prev)
         grey = blurred_greys(clip.rgb, look.frames, {key, t - 1, t})
         out = twist_by_photometry(M, M_key, look.surface, (grey[key][0][0], grey[t][0][0]), clip.K,
-                                  (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]))
+                                  (x.poses[key], x.poses[t]), x.symmetry, (x.depth[key], x.depth[t]), look.occlusion)
         choices = [out]
         if self.twist_polish != "none":
             refs = [(M_key, grey[key][0][0], x.poses[key], x.depth[key])]
             if key != t - 1:
                 refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
-            args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
+            args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t], look.occlusion)
             whole, free = pose_by_photometry([out, init], *args, range_from=M, unbounded=True)
             look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)
             tw = keep_twist(M, whole, x.symmetry)  # the fit's turn about the axis; the rest as the refinement has it
@@ -362,7 +329,7 @@ class TrackedMotion:
         refs = [(np.eye(4), grey[0][0][0], x.poses[0], x.depth[0])]
         if t > 1:
             refs.append((M_prev, grey[t - 1][0][0], x.poses[t - 1], x.depth[t - 1]))
-        args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t])
+        args = (refs, look.source, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t], look.occlusion)
         if centre is None:
             whole, free = pose_by_photometry([M, init], *args, range_from=M, unbounded=True)
             look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)

@@ -165,6 +165,24 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
     return g
 
 
+def occlusion_margin(roughness: float | None, floor: float = 0.01, sigmas: float = 3.0,
+                     unknown: float = 0.03) -> float:
+    """How far (relative) a frame's depth must lie in front of a surface point for the pixel fits to take it as hidden.
+
+    ``sigmas`` times the depth's ``roughness`` beside the object
+    (:func:`~egotraj_builders.stages.support_plane.plane_roughness`), at least ``floor``; ``unknown`` where the
+    roughness is not known (None, NaN: no support plane). Under it, depth noise would hide the object's own
+    surface; above it, a hand on the object passes for the object: fingers lie 1-2 cm in front of the surface
+    they hold, and 3 % of half a metre is 1.5 cm. The fixed 3 % before stop 50 let a hand's pixels into a plain
+    mug's turn where the depth was exact (diagnosis clip 1583: 7.52° -> 1.94°). :func:`pose_by_photometry`'s
+    frame t keeps 5 %: this margin there too took the tuning spoons and knives at 2 % from 2.24° (4 of 12 kept)
+    to 3.54° (7 of 12), and the tuning raw takes from 1.09° to 1.68°.
+    """
+    if roughness is None or not np.isfinite(roughness):
+        return unknown
+    return max(floor, sigmas * float(roughness))
+
+
 def _ncc_costs(ref: np.ndarray, grey: np.ndarray, min_points: int) -> tuple[np.ndarray, np.ndarray]:
     """Per row of ``grey`` (G, N): 1 - its zero-mean NCC with ``ref`` (N,) over the finite entries, and their count.
 
@@ -183,8 +201,8 @@ def _ncc_costs(ref: np.ndarray, grey: np.ndarray, min_points: int) -> tuple[np.n
 
 def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.ndarray, np.ndarray],
                         grey: tuple[np.ndarray, np.ndarray], K: np.ndarray, poses: tuple[np.ndarray, np.ndarray],
-                        symmetry, depth: tuple[np.ndarray, np.ndarray] | None = None, *, max_deg: float = 45.0,
-                        min_cos: float = 0.3, occlusion: float = 0.03, min_points: int = 50,
+                        symmetry, depth: tuple[np.ndarray, np.ndarray] | None = None, occlusion: float = 0.03, *,
+                        max_deg: float = 45.0, min_cos: float = 0.3, min_points: int = 50,
                         min_gain: float = 0.3) -> np.ndarray:
     """``M`` turned about the object's symmetry axis by the angle at which frame t looks most like frame t-1.
 
@@ -225,10 +243,10 @@ def twist_by_photometry(M: np.ndarray, M_prev: np.ndarray, surface: tuple[np.nda
     return M
 
 
-def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tuple[np.ndarray, np.ndarray], frame: tuple,
-                       K: np.ndarray, pose: np.ndarray, depth: np.ndarray | None = None, *, min_cos: float = 0.3,
-                       occlusion: float = 0.03, iters: int = 8, min_points: int = 50, max_deg: float = 10.0,
-                       max_m: float = 0.02, range_from: np.ndarray | None = None,
+def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tuple[np.ndarray, np.ndarray],
+                       frame: tuple, K: np.ndarray, pose: np.ndarray, depth: np.ndarray | None = None,
+                       occlusion: float = 0.03, *, min_cos: float = 0.3, iters: int = 8, min_points: int = 50,
+                       max_deg: float = 10.0, max_m: float = 0.02, range_from: np.ndarray | None = None,
                        about: np.ndarray | None = None, unbounded: bool = False):
     """The motion at t, polished in all six degrees of freedom so that frame t shows the surface as the references do.
 
@@ -240,10 +258,11 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     motion kept there, its blurred grey frame, ``T_first_from_ref``); ``frame``: frame t's blurred grey
     frame and its x / y derivatives (:func:`~egotraj_builders.stages.photometric_plane.blurred_frames`,
     the same blur as the references'), ``pose`` its ``T_first_from_t`` and ``depth`` its depth (metres,
-    for occluders). The surface points each reference shows (:func:`_seen`) and that still face camera t
-    keep the reference's grey level; Gauss-Newton on a small motion ``(v, w)`` applied after ``M`` (a
-    translation ``v``, a rotation ``w`` about the points' centre, first-frame coordinates) minimises the
-    robust photometric difference, a gain and bias per reference
+    for occluders: what lies 5 % in front of a point hides it there). The surface points each reference shows
+    (:func:`_seen`: ``occlusion``, :func:`occlusion_margin`) and that still face camera t keep the reference's
+    grey level; Gauss-Newton on a small motion ``(v, w)`` applied after ``M`` (a translation ``v``, a rotation
+    ``w`` about the points' centre, first-frame coordinates) minimises the robust photometric difference, a
+    gain and bias per reference
     (:func:`~egotraj_builders.stages.photometric_plane.photometric_normal_equations`). Frame t's depth only
     marks occluders: the pose comes from the pixels. ``M`` is returned unchanged where fewer than
     ``min_points`` points are usable, where the correction exceeds ``max_deg`` degrees or ``max_m``
@@ -363,7 +382,7 @@ def pose_disagreement_deg(A: np.ndarray, B: np.ndarray | None, symmetry=None) ->
 
 
 def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K: np.ndarray, pose: np.ndarray,
-                     depth: np.ndarray | None = None, *, min_cos: float = 0.3, occlusion: float = 0.03,
+                     depth: np.ndarray | None = None, occlusion: float = 0.03, *, min_cos: float = 0.3,
                      min_points: int = 50) -> float:
     """:func:`pose_by_photometry`'s cost (robust mean squared grey-level difference) of the motion ``M``; inf unseen."""
     return float(_photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)[1])

@@ -270,8 +270,8 @@ def test_the_symmetry_mark_reads_the_depth_fused_over_the_lead_in(tmp_path, monk
                    lead_in=replace(clip.lead_in, depth=clip.lead_in.depth * far[:n],
                                    T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
     seen, test = [], pipeline._symmetry
-    monkeypatch.setattr(pipeline, "_symmetry", lambda c, r, m, pts0, contact, rest=None: (
-        seen.append((pts0, rest)) or test(c, r, m, pts0, contact, rest)))
+    monkeypatch.setattr(pipeline, "_symmetry", lambda plane, rough, pts0, contact, rest=None: (
+        seen.append((pts0, rest)) or test(plane, rough, pts0, contact, rest)))
     res = extract(clip.select(np.arange(3)), load_config("egotraj", {"camera": "given"}))
     assert abs(res.quality["object_scale"]["scale"] * 1.03 - 1) < 0.01
     pts0, rest = seen[-1]

@@ -56,6 +56,25 @@ def test_a_refinement_that_slides_about_the_axis_is_refused():
             assert angle < 0.1 and q["inconsistent"][1:].all() and q["reproj_px"][-1] < 0.1
 
 
+@pytest.mark.parametrize("roughness, margin", [(0.0, 0.01), (0.002, 0.01), (0.02, 0.06), (float("nan"), 0.03)])
+def test_the_pixels_fits_take_as_hidden_what_lies_in_front_by_more_than_the_depths_error(roughness, margin):
+    """The occluder margin of every step's pixel fits follows the depth's roughness beside the object."""
+    clip, x, xyz, truth = _scene()
+    seen = []
+
+    def refine(self, clip, x, source, init, t):
+        return truth[t], 0.95, 0.001, np.zeros((0, 3))
+
+    def twist(self, clip, x, M, *a, **k):
+        seen.append(a[-3].occlusion)  # the step's ``look``
+        return M
+
+    m = TrackedMotion(occlusion=(0.01, 3.0, 0.03))
+    m._refine, m._twist = refine.__get__(m), twist.__get__(m)
+    m.fit_steps(clip, replace(x, depth_roughness=roughness), xyz, np.ones(xyz.shape[:2], bool), source=None)
+    assert np.allclose(seen, margin) and len(seen) == len(truth) - 1
+
+
 def test_a_refinement_that_agrees_with_the_tracks_is_kept():
     clip, x, xyz, truth = _scene()
     ok = np.ones(xyz.shape[:2], bool)

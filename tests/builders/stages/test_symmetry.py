@@ -166,23 +166,19 @@ def test_a_rougher_depth_widens_the_limit_for_a_bent_can_not_for_a_bent_box():
 
 
 @pytest.mark.parametrize("rough", [0.03, float("nan")])
-def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(monkeypatch, rough):
-    from types import SimpleNamespace
-
+def test_the_mark_allows_for_a_rough_depth_and_the_motion_takes_the_tight_test(rough):
     import egotraj_builders.pipeline as pipeline
 
     R, t = _camera()
     p, n = _cylinder()
     can, _ = _view(*[a[np.einsum("ij,ij->i", n, -R.T @ t - p) > 0] for a in (p, n)], R, t)
-    monkeypatch.setattr(pipeline, "plane_roughness", lambda *a, **k: rough)
-    res = SimpleNamespace(calibration=SimpleNamespace(plane=(R @ [0, 0, 1.0], 0.4)), depth0=None)
-    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02), CONTACT_M)
+    plane = (R @ [0, 0, 1.0], 0.4)
+    mark, shape = pipeline._symmetry(plane, rough, _bend(can, 0.02), CONTACT_M)
     assert mark.quality == ("axis_symmetric" if rough == rough else "ok") and shape.quality == "ok"
-    res.calibration.plane = None  # no table: no roughness, one test
-    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, can, CONTACT_M)
+    mark, shape = pipeline._symmetry(None, float("nan"), can, CONTACT_M)  # no table: no roughness, one test
     assert mark is shape and mark.quality == "axis_symmetric"
     # the lead-in's fused cloud (here the can unbent) decides the mark; the motion keeps frame 0's own test
-    mark, shape = pipeline._symmetry(SimpleNamespace(K=None), res, None, _bend(can, 0.02), CONTACT_M, rest=can)
+    mark, shape = pipeline._symmetry(None, float("nan"), _bend(can, 0.02), CONTACT_M, rest=can)
     assert mark.quality == "axis_symmetric" and shape.quality == "ok"
 
 

@@ -11,6 +11,7 @@ from egotraj_builders.stages.photometric_plane import blurred_frames, grey_frame
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.twist import (
     depth_residual,
+    occlusion_margin,
     photometric_cost,
     pose_by_photometry,
     revolved_surface,
@@ -27,10 +28,11 @@ K = np.array([[220.0, 0, 80], [0, 220.0, 60], [0, 0, 1]])
 AXIS, BASE = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.05, 0.45])  # upright can, first-frame camera
 
 
-def _frames(turn_deg: float, hand: bool, shift=(0.0, 0.0, 0.0)):
+def _frames(turn_deg: float, hand: bool | str, shift=(0.0, 0.0, 0.0)):
     """Frames 0 and 1 (rgb, depth) of a textured can turned by ``turn_deg`` about its axis between them.
 
-    ``shift``: metres the can moves too (first-frame camera coordinates).
+    ``shift``: metres the can moves too (first-frame camera coordinates). ``hand``: a finger in front of the can,
+    or ``"on"`` the can: 8 mm thick, its front 1.5-2.7 % nearer the camera than the surface behind it.
     """
     rng = np.random.default_rng(4)
     can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48), Texture.random(rng, (10, 25)))
@@ -38,10 +40,13 @@ def _frames(turn_deg: float, hand: bool, shift=(0.0, 0.0, 0.0)):
     T0 = se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), BASE)  # body z up the image
     T1 = se3(np.eye(3), shift) @ T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
     r = Renderer(K, 160, 120, ss=1)
+    on = Body.from_mesh("finger", 3, _box(0.015, 0.06, 0.008), Texture.random(rng, (30, 40))) if hand == "on" else None
     out = []
     for i, T in enumerate((T0, T1)):
         items = [(can, T), (wall, se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), [-1, 1, 1.2]))]
-        if hand:  # a "finger" in front of the can that moves with it, faster than its surface
+        if hand == "on":  # on the can's front (z 0.415 on its centre line), moving across it faster than its surface
+            items.append((on, se3(np.eye(3), [0.012 * i, 0.05, 0.409])))
+        elif hand:  # a "finger" in front of the can that moves with it, faster than its surface
             finger = Body.from_mesh("finger", 3, _box(0.015, 0.015, 0.06), Texture.random(rng, (30, 40)))
             items.append((finger, se3(np.eye(3), [0.01 + 0.012 * i, -0.03, 0.40])))
         f = r.render(items, np.eye(4))
@@ -66,6 +71,23 @@ def test_the_turn_comes_from_the_pixels_of_the_whole_revolved_surface(hand):
     assert np.allclose(twist_by_photometry(truth, np.eye(4), (X, n), grey, K, poses, sym, depth), truth, atol=1e-3)
     same = (grey[0], grey[0])
     assert np.array_equal(twist_by_photometry(np.eye(4), np.eye(4), (X, n), same, K, poses, sym), np.eye(4))
+
+
+def test_a_finger_on_the_object_is_hidden_by_a_margin_as_fine_as_the_depth():
+    """A finger 2-3 % in front of the surface it lies on passes a fixed 3 % margin and pulls the turn with it."""
+    (f0, f1), truth = _frames(6.0, "on")
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    X, n = revolved_surface(pts[valid & f0[2]], sym)
+    args = ((X, n), (grey_frame(f0[0]), grey_frame(f1[0])), K, (np.eye(4), np.eye(4)), sym, (f0[1], f1[1]))
+
+    def err(occlusion):
+        out = twist_by_photometry(np.eye(4), np.eye(4), *args, occlusion)
+        return np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
+
+    exact = occlusion_margin(0.0)  # exact depth: its floor, 1 %
+    assert exact == 0.01 and err(exact) < 1.0 < 2.5 < err(0.03), (err(exact), err(0.03))
+    assert occlusion_margin(0.01) == 0.03 and occlusion_margin(float("nan")) == occlusion_margin(None) == 0.03
 
 
 def test_turn_is_about_the_axis_where_the_motion_puts_it():
