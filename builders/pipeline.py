@@ -298,7 +298,8 @@ def _symmetry(plane: tuple[np.ndarray, float] | None, rough: float, pts0: np.nda
 
     ``plane``: the support plane ``(n, d)`` (first-frame coordinates) or None; ``rough``: how far frame 0's depth
     bends the table beside the object (:func:`~egotraj_builders.stages.support_plane.plane_roughness`; NaN:
-    unknown); ``pts0``: the first frame's object points. ``contact_m``: within this distance (metres) of the support plane a point lies on it (:func:`lying_flat`).
+    unknown); ``pts0``: the first frame's object points. ``contact_m``: within this distance (metres) of the
+    support plane a point lies on it (:func:`lying_flat`).
     ``rest``: the first-frame object points of the depth fused over the lead-in (:func:`_rest_cloud`), or None.
     The mark is taken on them where given (``PipelineConfig.symmetry_lead_in``); the motion's test keeps the
     first frame's own cloud, which the motion is fitted to.

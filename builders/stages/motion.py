@@ -114,10 +114,10 @@ class TrackedMotion:
         consistency_px: a refinement whose tracked points reproject worse than this (pixels) and twice the tracks'
             own fit is refused (it slid where the shape does not fix it). None (default): no test.
         occlusion: ``(floor, sigmas, unknown)`` of :func:`~egotraj_builders.stages.twist.occlusion_margin`: in the
-            pixels' fits, a point of the object is hidden where the depth lies in front of it by more than
-            ``sigmas`` times the depth's roughness beside the object (``MotionInputs.depth_roughness``), at least
-            ``floor``; ``unknown`` where that is not known. Until stop 50 a fixed 3 %, which let a hand's pixels in
-            where the depth is exact.
+            pixels' turn and in the references of their pose fits, a point of the object is hidden where the depth
+            lies in front of it by more than ``sigmas`` times the depth's roughness beside the object
+            (``MotionInputs.depth_roughness``), at least ``floor``; ``unknown`` where that is not known. Until stop
+            50 a fixed 3 %, which let a hand's pixels in where the depth is exact.
     """
 
     def __init__(self, *, motion_init: Literal["kabsch", "pnp", "joint"] = "kabsch", depth_rel_sigma: float = 0.02,

@@ -269,12 +269,14 @@ def test_the_symmetry_mark_reads_the_depth_fused_over_the_lead_in(tmp_path, monk
     clip = replace(clip, depth=clip.depth * far[n:], T_world_camera=np.asarray(gt["camera_poses"]),
                    lead_in=replace(clip.lead_in, depth=clip.lead_in.depth * far[:n],
                                    T_world_camera=np.asarray(gt["lead_in_camera_poses"])))
-    seen, test = [], pipeline._symmetry
+    seen, test, inputs, given = [], pipeline._symmetry, [], pipeline.MotionInputs
     monkeypatch.setattr(pipeline, "_symmetry", lambda plane, rough, pts0, contact, rest=None: (
-        seen.append((pts0, rest)) or test(plane, rough, pts0, contact, rest)))
+        seen.append((pts0, rest, rough)) or test(plane, rough, pts0, contact, rest)))
+    monkeypatch.setattr(pipeline, "MotionInputs", lambda *a: inputs.append(given(*a)) or inputs[-1])
     res = extract(clip.select(np.arange(3)), load_config("egotraj", {"camera": "given"}))
     assert abs(res.quality["object_scale"]["scale"] * 1.03 - 1) < 0.01
-    pts0, rest = seen[-1]
+    pts0, rest, rough = seen[-1]
+    assert 0 <= rough < 0.01 and inputs[-1].depth_roughness == rough  # the mark's and the motion's: one figure
     assert rest is not None and abs(len(rest) - len(pts0)) < 0.05 * len(pts0)
     shift = np.linalg.norm(np.median(rest, 0) - np.median(pts0, 0))
     assert shift < 0.001, shift  # in the calibrated scale (1.5 cm off in the estimate's own)
