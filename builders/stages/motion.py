@@ -128,7 +128,7 @@ class TrackedMotion:
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
                  consistency_px: float | None = None, refute_share: float | None = 0.05, grow_deg: float | None = 30.0,
-                 occlusion: tuple[float, float, float] = (0.01, 3.0, 0.03)):
+                 occlusion: tuple[float, float, float] = (0.005, 3.0, 0.03)):
         """Keep the parameters."""
         self.occlusion = tuple(occlusion)
         self.refute_share, self.twist_depth_ratio, self.consistency_px = refute_share, twist_depth_ratio, consistency_px

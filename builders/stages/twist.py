@@ -165,7 +165,7 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
     return g
 
 
-def occlusion_margin(roughness: float | None, floor: float = 0.01, sigmas: float = 3.0,
+def occlusion_margin(roughness: float | None, floor: float = 0.005, sigmas: float = 3.0,
                      unknown: float = 0.03) -> float:
     """How far (relative) a frame's depth must lie in front of a surface point for the pixel fits to take it as hidden.
 
@@ -174,7 +174,9 @@ def occlusion_margin(roughness: float | None, floor: float = 0.01, sigmas: float
     roughness is not known (None, NaN: no support plane). Under it, depth noise would hide the object's own
     surface; above it, a hand on the object passes for the object: fingers lie 1-2 cm in front of the surface
     they hold, and 3 % of half a metre is 1.5 cm. The fixed 3 % before stop 50 let a hand's pixels into a plain
-    mug's turn where the depth was exact (diagnosis clip 1583: 7.52° -> 1.94°). :func:`pose_by_photometry`'s
+    mug's turn where the depth was exact (diagnosis clip 1583: 7.52° -> 1.94°; with a floor of 1.5 %, 12.58°). The
+    floor, 0.5 %, was chosen at exact depth on the tuning clip list: 0.59°, 0.52°, 0.49° for 1.5 %, 1 %, 0.5 %
+    (two bowls gain most; the tuning raw takes give 0.41° for 1 % and 0.5 %). :func:`pose_by_photometry`'s
     frame t keeps 5 %: this margin there too took the tuning spoons and knives at 2 % from 2.24° (4 of 12 kept)
     to 3.54° (7 of 12), and the tuning raw takes from 1.09° to 1.68°.
     """

@@ -85,8 +85,8 @@ def test_a_finger_on_the_object_is_hidden_by_a_margin_as_fine_as_the_depth():
         out = twist_by_photometry(np.eye(4), np.eye(4), *args, occlusion)
         return np.degrees(Rotation.from_matrix(out[:3, :3] @ truth[:3, :3].T).magnitude())
 
-    exact = occlusion_margin(0.0)  # exact depth: its floor, 1 %
-    assert exact == 0.01 and err(exact) < 1.0 < 2.5 < err(0.03), (err(exact), err(0.03))
+    exact = occlusion_margin(0.0)  # exact depth: its floor, 0.5 %
+    assert exact == 0.005 and err(exact) < 1.0 < 2.5 < err(0.03), (err(exact), err(0.03))
     assert occlusion_margin(0.01) == 0.03 and occlusion_margin(float("nan")) == occlusion_margin(None) == 0.03
 
 
