@@ -129,10 +129,11 @@ def run_one(job: tuple) -> list[dict]:
     import open3d as o3d
 
     o3d.utility.set_max_threads(1)  # one core, and deterministic (threaded reductions are not)
-    work, source, protocol, seed, size, level, mode, preset, extra, lead_in = job
+    work, source, protocol, seed, size, level, mode, preset, extra, lead_in, codec = job
     tag = hashlib.sha256(json.dumps(extra, sort_keys=True).encode()).hexdigest()[:8] if extra else ""
     lead = f"-lead{lead_in:g}" if lead_in and source == "clip" else ""
-    name = f"{protocol}-{seed}" if source == "clip" else f"{source}-{protocol}-{seed}"
+    name = f"{protocol}-{seed}" if source == "clip" else \
+        f"{source}{'' if codec == 'mp4v' else '-' + codec}-{protocol}-{seed}"
     cache = Path(work) / "runs" / f"{name}-{level:g}-{mode}-{preset}{lead}{tag and '-' + tag}.json"
     if cache.exists():
         rows = json.loads(cache.read_text())
@@ -142,8 +143,7 @@ def run_one(job: tuple) -> list[dict]:
     over = {**extra, "depth": depth}
     if source == "clip":
         rows = clip_runs(Path(work), protocol, seed, size, mode, preset, over, lead_in)
-    else:  # "egoexo4d", or "egoexo4d-ffv1": its MP4 in another codec (--video-codec)
-        codec = source.partition("-")[2] or "mp4v"
+    else:  # codec: the MP4's (--video-codec)
         rows = raw_runs(Path(work), protocol, seed, size, mode, preset, over, lead_in, codec)
     cache.parent.mkdir(parents=True, exist_ok=True)
     tmp = cache.with_suffix(".tmp")
@@ -339,8 +339,8 @@ def main() -> None:
     seeds = args.seeds or (TUNING_SETS[args.set] if args.set else list(range(first, first + args.clips)))
     if args.protocol == "tuning" and max(seeds) >= FIRST_SEED["heldout"]:
         raise SystemExit(f"tuning seeds must be below {FIRST_SEED['heldout']} (the held-out seeds)")
-    source = args.source if args.video_codec == "mp4v" else f"{args.source}-{args.video_codec}"
-    jobs = [(str(work), source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in)
+    jobs = [(str(work), args.source, args.protocol, s, args.size, lv, m, args.preset, args.override, args.lead_in,
+             args.video_codec)
             for lv in args.levels for m in args.modes for s in seeds]  # seeds inner: runs at once are on other clips
     with ProcessPoolExecutor(args.jobs) as pool:
         results = list(tqdm(pool.map(run_one, jobs), total=len(jobs), desc="extract"))
