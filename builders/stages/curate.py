@@ -58,17 +58,27 @@ def in_view(points: np.ndarray, motions: np.ndarray, poses: np.ndarray, K: np.nd
     return pixel_index(project(transform_points(cam, P), K), size)[2].mean(1)  # never inside behind the camera
 
 
-def _pinned(refine_fitness, share, cfg, view=None) -> np.ndarray:
+def _contradicted(disagreement, cfg) -> np.ndarray:
+    """Steps where the pixels' fit is more than ``cfg.max_step_disagreement_deg`` off the refinement's pose."""
+    d = np.asarray(disagreement, float)
+    if cfg.max_step_disagreement_deg is None:
+        return np.zeros(d.shape, bool)
+    return np.isfinite(d) & (d > cfg.max_step_disagreement_deg)  # NaN: not measured, no verdict
+
+
+def _pinned(refine_fitness, share, cfg, view=None, disagreement=None) -> np.ndarray:
     """Steps whose refinement against the first frame pins the pose (see :func:`check`)."""
     pinned = np.asarray(refine_fitness, float) >= cfg.min_refine_fitness
     if share is not None and cfg.max_plane_share is not None:
         pinned &= ~(np.asarray(share, float) >= cfg.max_plane_share)
     if view is not None and cfg.min_in_view is not None:
         pinned &= np.asarray(view, float) >= cfg.min_in_view
+    if disagreement is not None:
+        pinned &= ~_contradicted(disagreement, cfg)
     return pinned
 
 
-def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None) -> str:
+def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None, disagreement=None) -> str:
     if refine_fitness is None:
         return ""
     if view is not None and cfg.min_in_view is not None and float(view[t]) < cfg.min_in_view:
@@ -77,6 +87,9 @@ def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None) -> str:
     if float(refine_fitness[t]) < cfg.min_refine_fitness:
         return (f", and the refinement against the first frame is not tight there (fitness "
                 f"{float(refine_fitness[t]):.2f} < {cfg.min_refine_fitness})")
+    if disagreement is not None and _contradicted(disagreement, cfg)[t]:
+        return (f", and the pixels put the object {float(disagreement[t]):.1f} deg off the refinement's pose there "
+                f"(> {cfg.max_step_disagreement_deg}): the surface the refinement holds does not pin it")
     return (f", and the object lies on its support plane there ({100 * float(share[t]):.0f}% of its points within "
             f"{100 * cfg.plane_contact_m:.0f} cm of it), where the refinement cannot tell it from the table")
 
@@ -98,7 +111,9 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     Nor where less than ``cfg.min_in_view`` of the object lies inside the image (``view`` (T,), :func:`in_view`):
     it is leaving the image, and the surface the refinement holds at the border need not be its own.
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
-    not measured (``cfg.max_pose_disagreement_deg``). A clip whose refinement pins too few steps is dropped too
+    not measured: their median (``cfg.max_pose_disagreement_deg``), and no step counts as pinned by the
+    refinement where the pixels contradict it (``cfg.max_step_disagreement_deg``). A clip whose refinement pins
+    too few steps is dropped too
     (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran), and one with fewer than
     ``cfg.min_inner_pixels`` first-frame object pixels with depth inside the outline (``inner_pixels``, as at 448²:
     :func:`~egotraj_builders.stages.clouds.inner_pixels_at`; None: not counted).
@@ -118,10 +133,10 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     kept = np.asarray(track_kept, float)
     lost = kept < cfg.min_track_fraction
     if refine_fitness is not None:
-        lost &= ~_pinned(refine_fitness, plane_share, cfg, view)
+        lost &= ~_pinned(refine_fitness, plane_share, cfg, view, pose_disagreement)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
-        why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view)
+        why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view, pose_disagreement)
         return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
                              f"(< {100 * cfg.min_track_fraction:.0f}%){why}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)

@@ -112,6 +112,25 @@ def test_a_clip_whose_shape_and_pixels_disagree_on_the_pose_is_dropped():
     assert check(**common(pose_disagreement=np.full(4, 9.0), cfg=off)) is None
 
 
+def test_a_refinement_does_not_pin_a_step_where_the_pixels_contradict_it():
+    """A cylinder flipped over, its tracks lost: the refinement holds a wrong part of its side at fitness 0.6-0.85
+    while the pixels' fit puts it 20° away (held-out 1607 at 1 %, 23° off); the median over the clip is 2.4°."""
+    nan = float("nan")
+    kept = np.array([1.0, 0.6, 0.1, 0.05, 0.0])
+    tight = np.array([1.0, 0.9, 0.8, 0.7, 0.65])
+    dis = np.array([nan, 1.0, 2.0, 2.4, 20.8])
+    drop = check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=dis, reg_fitness=np.ones(5)))
+    assert drop.stage == "track" and "at step 4" in drop.reason and "20.8 deg off the refinement's pose" in drop.reason
+    assert check(**common(track_kept=np.ones(5), refine_fitness=tight, pose_disagreement=dis,
+                          reg_fitness=np.ones(5))) is None  # tracked there: the tracks pin it, the median passes
+    calm = np.array([nan, 1.0, 2.0, 2.4, nan])  # not measured at the last step: no verdict
+    assert check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=calm,
+                          reg_fitness=np.ones(5))) is None
+    off = CurationConfig(max_step_disagreement_deg=None)
+    assert check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=dis, reg_fitness=np.ones(5),
+                          cfg=off)) is None
+
+
 def test_a_clip_whose_refinement_pins_too_few_steps_is_dropped():
     """The tracks survive but the refinement is refused at most steps: the motion rests on the 2D tracks alone."""
     few = np.array([1.0, 0.9, 0.0, 0.0])  # step 0 does not count: 1 of 3 steps pinned
