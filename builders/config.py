@@ -75,12 +75,14 @@ class CurationConfig:
             those within 5° by at most 2.71°. The pixels' fit is read unbounded (how far they would move the
             pose, also where that is more than the fit may correct), and a step where they show nothing counts
             as unmeasured, not as agreement. None: no test.
-        max_step_disagreement_deg: ... and a refinement does not pin a step (``min_track_fraction``) where the
-            pixels' fit is more than this off its pose (degrees; NaN: not measured): where the tracks are lost
-            (the object turned away, the hand over it), the refinement can hold on to a wrong part of a symmetric
-            shape at fitness 0.6-0.85, and the median over the whole clip does not see a run of such steps at its
-            end. 10: on the tuning seeds at 1 % and 2 % depth error, no step of a kept clip without tracks
-            disagrees by more than 7.9° (a box flipped over, 3.3° off). None: no test.
+        step_disagreement: ``(degrees, steps)``: ... and a refinement does not pin a step (``min_track_fraction``)
+            where the pixels' fit is more than ``degrees`` off its pose, at ``steps`` or more such steps without
+            tracks (NaN: not measured): where the tracks are lost (the object turned away, the hand over it), the
+            refinement can hold on to a wrong part of a symmetric shape at fitness 0.6-0.85, and the median over
+            the whole clip does not see a run of such steps at its end. (8, 2): on the tuning seeds at exact, 1 %
+            and 2 % depth error, the kept clips have at most one step without tracks more than 6.9° off (a box
+            flipped over: 7.9° and 6.9°; a mug flipped, refitted as not symmetric: 10.7°, then 3.0°). None: no
+            test.
         min_pinned_share: drop a clip where the refinement against the first frame was accepted with
             ``min_refine_fitness`` at fewer than this share of its steps: its motion then rests on the 2D tracks
             alone (a raw held-out take of a 114-pixel container, 46° off at exact depth). Every clip kept on the
@@ -98,7 +100,7 @@ class CurationConfig:
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8
-    max_step_disagreement_deg: float | None = 10.0
+    step_disagreement: tuple[float, int] | None = (8.0, 2)
     min_pinned_share: float | None = 0.5
 
 

@@ -58,27 +58,29 @@ def in_view(points: np.ndarray, motions: np.ndarray, poses: np.ndarray, K: np.nd
     return pixel_index(project(transform_points(cam, P), K), size)[2].mean(1)  # never inside behind the camera
 
 
-def _contradicted(disagreement, cfg) -> np.ndarray:
-    """Steps where the pixels' fit is more than ``cfg.max_step_disagreement_deg`` off the refinement's pose."""
+def _contradicted(disagreement, lost: np.ndarray, cfg) -> np.ndarray:
+    """Steps with lost tracks where the pixels' fit is far off the refinement's pose (``cfg.step_disagreement``)."""
+    lost = np.asarray(lost, bool)
+    if disagreement is None or cfg.step_disagreement is None:
+        return np.zeros(lost.shape, bool)
     d = np.asarray(disagreement, float)
-    if cfg.max_step_disagreement_deg is None:
-        return np.zeros(d.shape, bool)
-    return np.isfinite(d) & (d > cfg.max_step_disagreement_deg)  # NaN: not measured, no verdict
+    far = lost & np.isfinite(d) & (d > cfg.step_disagreement[0])  # NaN: not measured, no verdict
+    return far if far.sum() >= cfg.step_disagreement[1] else np.zeros(lost.shape, bool)
 
 
-def _pinned(refine_fitness, share, cfg, view=None, disagreement=None) -> np.ndarray:
+def _pinned(refine_fitness, share, cfg, view=None, contradicted=None) -> np.ndarray:
     """Steps whose refinement against the first frame pins the pose (see :func:`check`)."""
     pinned = np.asarray(refine_fitness, float) >= cfg.min_refine_fitness
     if share is not None and cfg.max_plane_share is not None:
         pinned &= ~(np.asarray(share, float) >= cfg.max_plane_share)
     if view is not None and cfg.min_in_view is not None:
         pinned &= np.asarray(view, float) >= cfg.min_in_view
-    if disagreement is not None:
-        pinned &= ~_contradicted(disagreement, cfg)
+    if contradicted is not None:
+        pinned &= ~contradicted
     return pinned
 
 
-def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None, disagreement=None) -> str:
+def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None, contradicted=None, disagreement=None) -> str:
     if refine_fitness is None:
         return ""
     if view is not None and cfg.min_in_view is not None and float(view[t]) < cfg.min_in_view:
@@ -87,9 +89,10 @@ def _why_not_pinned(t: int, refine_fitness, share, cfg, view=None, disagreement=
     if float(refine_fitness[t]) < cfg.min_refine_fitness:
         return (f", and the refinement against the first frame is not tight there (fitness "
                 f"{float(refine_fitness[t]):.2f} < {cfg.min_refine_fitness})")
-    if disagreement is not None and _contradicted(disagreement, cfg)[t]:
+    if contradicted is not None and contradicted[t]:
         return (f", and the pixels put the object {float(disagreement[t]):.1f} deg off the refinement's pose there "
-                f"(> {cfg.max_step_disagreement_deg}): the surface the refinement holds does not pin it")
+                f"(more than {cfg.step_disagreement[0]} deg at {int(contradicted.sum())} steps without tracks, "
+                f"{cfg.step_disagreement[1]} or more): the surface the refinement holds does not pin them")
     return (f", and the object lies on its support plane there ({100 * float(share[t]):.0f}% of its points within "
             f"{100 * cfg.plane_contact_m:.0f} cm of it), where the refinement cannot tell it from the table")
 
@@ -111,9 +114,9 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     Nor where less than ``cfg.min_in_view`` of the object lies inside the image (``view`` (T,), :func:`in_view`):
     it is leaving the image, and the surface the refinement holds at the border need not be its own.
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
-    not measured: their median (``cfg.max_pose_disagreement_deg``), and no step counts as pinned by the
-    refinement where the pixels contradict it (``cfg.max_step_disagreement_deg``). A clip whose refinement pins
-    too few steps is dropped too
+    not measured: their median (``cfg.max_pose_disagreement_deg``), and no step with lost tracks counts as pinned
+    by the refinement where the pixels contradict it at such steps (``cfg.step_disagreement``). A clip whose
+    refinement pins too few steps is dropped too
     (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran), and one with fewer than
     ``cfg.min_inner_pixels`` first-frame object pixels with depth inside the outline (``inner_pixels``, as at 448²:
     :func:`~egotraj_builders.stages.clouds.inner_pixels_at`; None: not counted).
@@ -131,12 +134,13 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
                              f"2 px or more inside its outline (< {cfg.min_inner_pixels}): its depth is read at its "
                              "edges, where an estimate mixes it with the background")
     kept = np.asarray(track_kept, float)
-    lost = kept < cfg.min_track_fraction
+    lost, contradicted = kept < cfg.min_track_fraction, None
     if refine_fitness is not None:
-        lost &= ~_pinned(refine_fitness, plane_share, cfg, view, pose_disagreement)
+        contradicted = _contradicted(pose_disagreement, lost, cfg)
+        lost &= ~_pinned(refine_fitness, plane_share, cfg, view, contradicted)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
-        why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view, pose_disagreement)
+        why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view, contradicted, pose_disagreement)
         return Drop("track", f"only {100 * kept[t]:.0f}% of the points survive at step {t} "
                              f"(< {100 * cfg.min_track_fraction:.0f}%){why}")
     bad = np.flatnonzero(np.asarray(reg_fitness) < cfg.min_reg_fitness)

@@ -114,21 +114,20 @@ def test_a_clip_whose_shape_and_pixels_disagree_on_the_pose_is_dropped():
 
 def test_a_refinement_does_not_pin_a_step_where_the_pixels_contradict_it():
     """A cylinder flipped over, its tracks lost: the refinement holds a wrong part of its side at fitness 0.6-0.85
-    while the pixels' fit puts it 20° away (held-out 1607 at 1 %, 23° off); the median over the clip is 2.4°."""
+    while the pixels' fit puts it 15-21° away (held-out 1607 at 1 %, 23° off); the median over the clip is 2.4°."""
     nan = float("nan")
-    kept = np.array([1.0, 0.6, 0.1, 0.05, 0.0])
-    tight = np.array([1.0, 0.9, 0.8, 0.7, 0.65])
-    dis = np.array([nan, 1.0, 2.0, 2.4, 20.8])
-    drop = check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=dis, reg_fitness=np.ones(5)))
-    assert drop.stage == "track" and "at step 4" in drop.reason and "20.8 deg off the refinement's pose" in drop.reason
-    assert check(**common(track_kept=np.ones(5), refine_fitness=tight, pose_disagreement=dis,
-                          reg_fitness=np.ones(5))) is None  # tracked there: the tracks pin it, the median passes
-    calm = np.array([nan, 1.0, 2.0, 2.4, nan])  # not measured at the last step: no verdict
-    assert check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=calm,
-                          reg_fitness=np.ones(5))) is None
-    off = CurationConfig(max_step_disagreement_deg=None)
-    assert check(**common(track_kept=kept, refine_fitness=tight, pose_disagreement=dis, reg_fitness=np.ones(5),
-                          cfg=off)) is None
+    kept = np.array([1.0, 0.6, 0.1, 0.05, 0.0, 0.0, 0.0, 0.0])
+    tight = np.array([1.0, 0.9, 0.8, 0.7, 0.65, 0.7, 0.6, 0.7])
+    dis = np.array([nan, 9.0, 1.0, 1.0, 1.0, 2.4, 20.8, 14.9])  # step 1 is tracked: the tracks pin it
+    run = dict(track_kept=kept, refine_fitness=tight, reg_fitness=np.ones(8))
+    drop = check(**common(**run, pose_disagreement=dis))
+    assert drop.stage == "track" and "at step 6" in drop.reason and "20.8 deg off the refinement's pose" in drop.reason
+    assert "more than 8.0 deg at 2 steps without tracks" in drop.reason
+    assert check(**common(**run, pose_disagreement=np.r_[dis[:7], 1.0])) is None  # one such step: no verdict
+    assert check(**common(**run, pose_disagreement=np.r_[dis[:7], nan])) is None  # unmeasured
+    assert check(**common(**{**run, "track_kept": np.ones(8)}, pose_disagreement=dis)) is None  # tracked there
+    off = CurationConfig(step_disagreement=None)
+    assert check(**common(**run, pose_disagreement=dis, cfg=off)) is None
 
 
 def test_a_clip_whose_refinement_pins_too_few_steps_is_dropped():
