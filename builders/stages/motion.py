@@ -32,6 +32,7 @@ from egotraj_builders.stages.twist import (
     pose_disagreement_deg,
     reprojection_px,
     revolved_surface,
+    turn,
     twist_by_photometry,
     twist_by_reprojection,
 )
@@ -50,8 +51,25 @@ class _Look:
     frames: dict = field(default_factory=dict)  # frame index -> blurred grey frame and its gradients
     turned: list = field(default_factory=list)  # the steps where a turn about the axis was fitted ...
     refused: list = field(default_factory=list)  # ... and those of them where the depth refused it
+    pins: dict = field(default_factory=dict)  # step -> how far a turn moves the points off the depth (px)
     disagree: dict = field(default_factory=dict)  # step -> the pixels' pose against the refinement's (degrees)
     occlusion: float = 0.03  # what lies this much in front of a point (relative) hides it (:func:`occlusion_margin`)
+
+
+def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0) -> float:
+    """How far a turn of ``M`` by +/- ``deg`` about ``symmetry``'s axis moves the points off the depth (pixels).
+
+    ``distance``: :func:`~egotraj_builders.stages.twist.depth_residual` of a motion (metres). The root of what the
+    turns add to ``M``'s mean square (so the depth's own noise cancels), over ``spacing`` (metres between pixels
+    at the object: so much a turn adds where it slides the points between the depth's samples). About 0.5 or
+    less for a surface of revolution; more where part of the shape is not (a mug's handle in view). NaN where
+    ``distance(M)`` is not finite.
+    """
+    base = distance(M)
+    if not np.isfinite(base):
+        return float("nan")
+    turned = [distance(turn(M, symmetry, s * np.radians(deg))) for s in (1, -1)]
+    return float(np.sqrt(max(0.0, (turned[0] ** 2 + turned[1] ** 2) / 2 - base ** 2)) / spacing)
 
 
 class TrackedMotion:
@@ -88,6 +106,11 @@ class TrackedMotion:
             (``MotionFit.refuted``). Tuning seeds at 2 %: no turn refused in 12 clips with a fitted turn (cans,
             bottles, bowls, a sphere, a mug with its handle out of sight), 12-26 % of those of the 4 marked spoons
             and knives (refitted: 8.1° -> 5.2° mean). Any share from 1 % to 12 % separates them; None: never.
+        held_turn: ``(pixels, share)``: ``photometric``: the clip is fitted again as not symmetric, too, where the
+            depth holds the turn (:func:`turn_pin` of the refinement's pose at least ``pixels``) at ``share`` of the
+            steps with a turn fitted or more: a mug taken for a surface of revolution, its handle in view. Tuning
+            sets (clip list, flips, raw takes 0-11; exact and 2 %): surfaces of revolution have at most 9 % of their
+            steps at 0.65 px or more, the 5 mugs with a handle in view 41-100 %. None: never.
         twist_key_deg: ``photometric``: the turn is measured against a key frame, not frame t-1, until the
             object has turned by this much (degrees) since it, so that increments too small to see from one
             frame to the next are not lost; 0: always frame t-1.
@@ -128,9 +151,10 @@ class TrackedMotion:
                  twist_key_deg: float = 20.0, twist_polish: Literal["auto", "pose", "twist", "none"] = "auto",
                  twist_depth_ratio: float | None = 1.35, pose_polish_ratio: float | None = 1.5,
                  consistency_px: float | None = None, refute_share: float | None = 0.05, grow_deg: float | None = 30.0,
-                 occlusion: tuple[float, float, float] = (0.005, 3.0, 0.03)):
+                 occlusion: tuple[float, float, float] = (0.005, 3.0, 0.03),
+                 held_turn: tuple[float, float] | None = (0.65, 0.2)):
         """Keep the parameters."""
-        self.occlusion = tuple(occlusion)
+        self.occlusion, self.held_turn = tuple(occlusion), held_turn
         self.refute_share, self.twist_depth_ratio, self.consistency_px = refute_share, twist_depth_ratio, consistency_px
         self.pose_polish_ratio, self.symmetric_twist = pose_polish_ratio, symmetric_twist
         self.twist_key_deg, self.twist_polish = twist_key_deg, twist_polish
@@ -149,12 +173,15 @@ class TrackedMotion:
             return MotionFit(None, kept, n0, drop=f"only {n0} tracked points with depth")
         source = make_cloud(x.points, x.colors, voxel=self.refine_voxel, normal_radius=3 * self.refine_max_dist)
         M, qual = self.fit_steps(clip, x, xyz, ok, source)
-        fitted, refused = qual["turn_fitted"], qual["turn_refused"]
+        fitted, refused, pins = qual["turn_fitted"], qual["turn_refused"], qual["turn_pin"]
         refuted = self.refute_share is not None and fitted.any() and refused.sum() >= self.refute_share * fitted.sum()
-        if refuted:  # the turns the depth refused show a shape that is not a surface of revolution
+        held = self.held_turn is not None and fitted.any() and \
+            np.mean(pins[fitted > 0] >= self.held_turn[0]) >= self.held_turn[1]  # NaN: no verdict, never held
+        refuted = bool(refuted or held)
+        if refuted:  # the turns the depth refused, or held, show a shape that is not a surface of revolution
             M, qual = self.fit_steps(clip, replace(x, symmetry=Symmetry("ok", np.zeros(3), float("inf"))), xyz, ok,
                                      source)
-            qual.update(turn_fitted=fitted, turn_refused=refused)  # the turns that refuted it (the refit fits none)
+            qual.update(turn_fitted=fitted, turn_refused=refused, turn_pin=pins)  # what refuted it (the refit: none)
         support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0) if self.refine else None  # pins t
         return MotionFit(M, kept, n0, qual, support, refuted=bool(refuted))
 
@@ -165,9 +192,11 @@ class TrackedMotion:
         none ran), ``refined`` (1 where the refinement was accepted and sets M(t); step 0 is the identity),
         ``reproj_px`` (median reprojection error of the tracked points under M(t), NaN without tracks),
         ``inconsistent`` (1 where the consistency test refused the refinement), ``turn_fitted`` (1 where the
-        pixels' turn about a symmetry axis was fitted), ``turn_refused`` (1 where the depth refused it) and
-        ``pose_disagreement_deg`` (:func:`pose_disagreement_deg` of the refinement's pose and the pixels' whole
-        fit unbounded, a flat lid's too; NaN where none ran: a sphere, a step not refined, the fits off, no pixel).
+        pixels' turn about a symmetry axis was fitted), ``turn_refused`` (1 where the depth refused it),
+        ``turn_pin`` (:func:`turn_pin` of the refinement's pose, pixels; NaN where no
+        pixels' turn was fitted) and ``pose_disagreement_deg`` (:func:`pose_disagreement_deg` of the refinement's
+        pose and the pixels' whole fit unbounded, a flat lid's too; NaN where none ran: a sphere, a step not
+        refined, the fits off, no pixel).
         """
         T = len(xyz)
         M = np.tile(np.eye(4), (T, 1, 1))
@@ -199,12 +228,13 @@ class TrackedMotion:
                 refined[t] = 1.0
                 M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look, source, target)
             reproj[t] = err(M[t])  # of the motion as kept
-        turns, disagree = np.zeros((2, T)), np.full(T, np.nan)
+        turns, disagree, pins = np.zeros((2, T)), np.full(T, np.nan), np.full(T, np.nan)
         turns[0, look.turned], turns[1, look.refused] = 1.0, 1.0
         disagree[list(look.disagree)] = list(look.disagree.values())
+        pins[list(look.pins)] = list(look.pins.values())
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
                    "inconsistent": refused, "turn_fitted": turns[0], "turn_refused": turns[1],
-                   "pose_disagreement_deg": disagree}
+                   "pose_disagreement_deg": disagree, "turn_pin": pins}
 
     def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
                sel: np.ndarray, t: int, look: _Look, source=None, target: np.ndarray | None = None) -> np.ndarray:
@@ -277,6 +307,8 @@ class TrackedMotion:
             limit = self.twist_depth_ratio * geo(M)
             out = next((P for P in choices if geo(P) <= limit), None)
             look.turned.append(t)
+            far = np.linalg.norm(target - x.poses[t][:3, 3], axis=1) if len(target) else np.full(1, np.nan)
+            look.pins[t] = turn_pin(geo, M, x.symmetry, np.median(far) / clip.K[0, 0])  # metres per pixel there
             if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
                 look.refused.append(t)
                 out = M if self.pose_polish_ratio is None else \

@@ -234,6 +234,7 @@ def test_a_flat_symmetric_object_records_how_far_the_pixels_put_its_axis(monkeyp
 
 @pytest.mark.parametrize("refused", [False, True])
 def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypatch, refused):
+    """Each step also records how far a turn of 5° either way moves the points off the depth (:func:`turn_pin`)."""
     import egotraj_builders.stages.motion as motion
 
     M, turned, polished = np.eye(4), _turn(20.0, np.zeros(3)), _turn(1.0, np.zeros(3))
@@ -251,8 +252,10 @@ def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypat
     look = motion._Look(surface=(np.zeros((1, 3)), np.zeros((1, 3))), source=(np.zeros((1, 3)), np.zeros((1, 3))))
     x = SimpleNamespace(poses=np.tile(np.eye(4), (3, 1, 1)), depth=np.ones((3, 4, 4)), symmetry=sym)
     clip = SimpleNamespace(K=K, rgb=np.zeros((3, 4, 4, 3), np.uint8))
-    out = m._photometric_twist(clip, x, M, M, M, 2, look, np.zeros((5, 3)))
+    out = m._photometric_twist(clip, x, M, M, M, 2, look, np.tile([0.0, 0.0, 0.5], (5, 1)))
     np.testing.assert_allclose(out, polished if refused else turned, atol=1e-12)
+    pixel = 0.5 / K[0, 0]  # metres between pixels, half a metre from the camera
+    assert look.pins == {2: pytest.approx(np.sqrt((2.0 if refused else 1.2) ** 2 - 1.0) / pixel)}
 
 
 def test_a_sphere_takes_its_turn_from_the_pixels():
@@ -314,7 +317,7 @@ def test_turns_the_depth_refuses_refute_the_symmetry_and_the_clip_is_fitted_agai
 
     def steps(self, clip, x, xyz, ok, source):  # 20 steps with a turn fitted, the first ``refused_steps`` refused
         seen.append(x.symmetry.quality)
-        q = {k: np.zeros(len(xyz)) for k in ("refine_fitness", "refined", "turn_fitted", "turn_refused")}
+        q = {k: np.zeros(len(xyz)) for k in ("refine_fitness", "refined", "turn_fitted", "turn_refused", "turn_pin")}
         if x.symmetry.quality == "axis_symmetric":
             q["turn_fitted"][1:] = 1.0
             q["turn_refused"][1:1 + refused_steps] = 1.0
@@ -327,6 +330,38 @@ def test_turns_the_depth_refuses_refute_the_symmetry_and_the_clip_is_fitted_agai
     assert fit.quality["turn_refused"].sum() == refused_steps  # what refuted it is kept with the refit
     assert fit.quality["turn_fitted"].sum() == 20
     assert not TrackedMotion(refute_share=None).fit(clip, x).refuted
+
+
+@pytest.mark.parametrize("held_steps", [1, 2])
+def test_turns_the_depth_holds_refute_the_symmetry_and_the_clip_is_fitted_again(monkeypatch, held_steps):
+    """A mug taken for a surface of revolution: where the depth holds its turn (its handle in view) at a tenth of
+    the steps, it is refitted as not symmetric; a step or two of a true can's noise does not refute it."""
+    import egotraj_builders.stages.motion as motion
+    from egotraj_builders.stages.symmetry import Symmetry
+
+    monkeypatch.setattr(motion, "make_cloud", lambda *a, **k: None)
+    clip, x, xyz, truth = _scene(T=21)
+    x = replace(x, symmetry=Symmetry("axis_symmetric", np.array([0.0, 1.0, 0.0]), 0.05, np.array([0, 0, 0.5])))
+    seen = []
+
+    def steps(self, clip, x, xyz, ok, source):  # 20 steps with a turn fitted, ``held_steps`` of them held
+        seen.append(x.symmetry.quality)
+        q = {k: np.zeros(len(xyz)) for k in ("refine_fitness", "refined", "turn_fitted", "turn_refused")}
+        q["turn_pin"] = np.full(len(xyz), np.nan)
+        if x.symmetry.quality == "axis_symmetric":
+            q["turn_fitted"][1:] = 1.0
+            q["turn_pin"][1:] = 0.3
+            q["turn_pin"][1:1 + held_steps] = 1.2
+            q["turn_pin"][-1] = np.nan  # not measured: no verdict
+        return truth, q
+
+    monkeypatch.setattr(TrackedMotion, "fit_steps", steps)
+    fit = TrackedMotion(held_turn=(0.8, 0.1)).fit(clip, x)  # 2 of 20 steps held: refuted; 1: not
+    assert fit.refuted == (held_steps == 2)
+    assert seen == (["axis_symmetric", "ok"] if fit.refuted else ["axis_symmetric"])
+    assert np.nansum(fit.quality["turn_pin"] >= 0.8) == held_steps  # what refuted it is kept with the refit
+    seen.clear()
+    assert not TrackedMotion(held_turn=None).fit(clip, x).refuted and seen == ["axis_symmetric"]
 
 
 @pytest.mark.parametrize("refused", [False, True])

@@ -184,3 +184,30 @@ def test_pose_disagreement_leaves_out_the_turn_about_a_symmetry_axis():
     assert pose_disagreement_deg(A, B, can) == pytest.approx(4.0)  # only where the axis points
     assert pose_disagreement_deg(A, se3(about_y, np.zeros(3)), can) == pytest.approx(0.0, abs=1e-6)
     assert np.isnan(pose_disagreement_deg(A, None, can))  # no fit (the pixels showed nothing): not an agreement
+
+
+def _mug(step_m: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_prism`'s can with a handle in view: a plate of points at its right side, facing the camera."""
+    X, N = _prism(None, step_m)
+    u, v = np.meshgrid(np.arange(0.04, 0.065, step_m), np.arange(-0.03, 0.03, step_m))
+    H = np.stack([u.ravel(), v.ravel(), np.full(u.size, -0.012)], 1) + BASE
+    return np.r_[X, H], np.r_[N, np.tile([0.0, 0.0, -1.0], (len(H), 1))]
+
+
+@pytest.mark.parametrize("handle", [False, True])
+def test_turn_pin_says_whether_the_depth_holds_a_turn_about_the_axis(handle):
+    """A can turned about its axis stays where the depth is; a mug's handle in view does not: TrackedMotion's
+    ``pin_m`` takes such a step as one that refutes the symmetry mark."""
+    from egotraj_builders.stages.motion import turn_pin
+    from scipy.spatial import cKDTree
+
+    X, N = _mug() if handle else _prism(None)
+    seen = (N * -X).sum(1) > 0.3 * np.linalg.norm(X, axis=1)
+    truth = se3(np.eye(3), [0.01, 0.0, 0.005])
+    Z, Nz = _mug(0.0017) if handle else _prism(None, 0.0017)
+    Z = Z @ truth[:3, :3].T + truth[:3, 3]
+    target = cKDTree(Z[(Nz * -Z).sum(1) > 0.0])
+    sym = Symmetry("axis_symmetric", AXIS, 0.0, BASE)
+    pixel = 0.45 / K[0, 0]  # metres between pixels at the can
+    pin = turn_pin(lambda M: depth_residual(M, X[seen], N[seen], target, np.eye(4), 0.01), truth, sym, pixel)
+    assert (pin > 0.4) if handle else (pin < 0.1), pin  # pixels
