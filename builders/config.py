@@ -79,10 +79,10 @@ class CurationConfig:
             where the pixels' fit is more than ``degrees`` off its pose, at ``steps`` or more such steps without
             tracks (NaN: not measured): where the tracks are lost (the object turned away, the hand over it), the
             refinement can hold on to a wrong part of a symmetric shape at fitness 0.6-0.85, and the median over
-            the whole clip does not see a run of such steps at its end. (8, 2): on the tuning seeds at exact, 1 %
-            and 2 % depth error, the kept clips have at most one step without tracks more than 6.9° off (a box
-            flipped over: 7.9° and 6.9°; a mug flipped, refitted as not symmetric: 10.7°, then 3.0°). None: no
-            test.
+            the whole clip does not see a run of such steps at its end. (10, 2): on the tuning seeds at exact, 1 %
+            and 2 % depth error, no kept clip has a second step without tracks more than 9.6° off (raw take 3 at
+            exact depth, a container turned over and 0.24° off: 12.6°, 9.6°, 8.9°; a mug flipped and refitted as
+            not symmetric: 10.7°, then 3.0°). None: no test.
         min_pinned_share: drop a clip where the refinement against the first frame was accepted with
             ``min_refine_fitness`` at fewer than this share of its steps: its motion then rests on the 2D tracks
             alone (a raw held-out take of a 114-pixel container, 46° off at exact depth). Every clip kept on the
@@ -100,7 +100,7 @@ class CurationConfig:
     min_reg_fitness: float = 0.2
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8
-    step_disagreement: tuple[float, int] | None = (8.0, 2)
+    step_disagreement: tuple[float, int] | None = (10.0, 2)
     min_pinned_share: float | None = 0.5
 
 

@@ -118,11 +118,11 @@ def test_a_refinement_does_not_pin_a_step_where_the_pixels_contradict_it():
     nan = float("nan")
     kept = np.array([1.0, 0.6, 0.1, 0.05, 0.0, 0.0, 0.0, 0.0])
     tight = np.array([1.0, 0.9, 0.8, 0.7, 0.65, 0.7, 0.6, 0.7])
-    dis = np.array([nan, 9.0, 1.0, 1.0, 1.0, 2.4, 20.8, 14.9])  # step 1 is tracked: the tracks pin it
+    dis = np.array([nan, 12.0, 1.0, 1.0, 1.0, 2.4, 20.8, 14.9])  # step 1 is tracked: the tracks pin it
     run = dict(track_kept=kept, refine_fitness=tight, reg_fitness=np.ones(8))
     drop = check(**common(**run, pose_disagreement=dis))
     assert drop.stage == "track" and "at step 6" in drop.reason and "20.8 deg off the refinement's pose" in drop.reason
-    assert "more than 8.0 deg at 2 steps without tracks" in drop.reason
+    assert "more than 10.0 deg at 2 steps without tracks" in drop.reason
     assert check(**common(**run, pose_disagreement=np.r_[dis[:7], 1.0])) is None  # one such step: no verdict
     assert check(**common(**run, pose_disagreement=np.r_[dis[:7], nan])) is None  # unmeasured
     assert check(**common(**{**run, "track_kept": np.ones(8)}, pose_disagreement=dis)) is None  # tracked there
