@@ -110,7 +110,8 @@ class TrackedMotion:
             depth holds the turn (:func:`turn_pin` of the refinement's pose at least ``pixels``) at ``share`` of the
             steps with a turn fitted or more: a mug taken for a surface of revolution, its handle in view. Tuning
             sets (clip list, flips, raw takes 0-11; exact and 2 %): surfaces of revolution have at most 9 % of their
-            steps at 0.65 px or more, the 5 mugs with a handle in view 41-100 %. None: never.
+            steps at 0.65 px or more, the 5 mugs with a handle in view 41-100 %. Read with ``twist_depth_ratio``
+            only (its distance); None: never.
         twist_key_deg: ``photometric``: the turn is measured against a key frame, not frame t-1, until the
             object has turned by this much (degrees) since it, so that increments too small to see from one
             frame to the next are not lost; 0: always frame t-1.

@@ -372,8 +372,8 @@ def pose_disagreement_deg(A: np.ndarray, B: np.ndarray | None, symmetry=None) ->
     The geodesic angle between their rotations; for a surface of revolution (``symmetry.quality`` is
     ``axis_symmetric``) the angle between where each turns its axis, since its shape cannot show the turn about
     it. Two largely independent measures of one pose that disagree by ``d`` put at least one of them ``d / 2``
-    off: curation reads this per step (``CurationConfig.max_pose_disagreement_deg``). NaN where ``B`` is None (the
-    pixels showed nothing: :func:`pose_by_photometry`'s ``unbounded`` fit).
+    off: curation reads this per step (``CurationConfig.max_pose_disagreement_deg``, ``step_disagreement``). NaN
+    where ``B`` is None (the pixels showed nothing: :func:`pose_by_photometry`'s ``unbounded`` fit).
     """
     if B is None:
         return float("nan")
