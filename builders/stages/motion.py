@@ -56,16 +56,16 @@ class _Look:
     occlusion: float = 0.03  # what lies this much in front of a point (relative) hides it (:func:`occlusion_margin`)
 
 
-def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0) -> float:
+def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0, base: float | None = None) -> float:
     """How far a turn of ``M`` by +/- ``deg`` about ``symmetry``'s axis moves the points off the depth (pixels).
 
-    ``distance``: :func:`~egotraj_builders.stages.twist.depth_residual` of a motion (metres). The root of what the
-    turns add to ``M``'s mean square (so the depth's own noise cancels), over ``spacing`` (metres between pixels
-    at the object: so much a turn adds where it slides the points between the depth's samples). About 0.5 or
-    less for a surface of revolution; more where part of the shape is not (a mug's handle in view). NaN where
-    ``distance(M)`` is not finite.
+    ``distance``: :func:`~egotraj_builders.stages.twist.depth_residual` of a motion (metres); ``base``: ``distance(M)``
+    where the caller has it. The root of what the turns add to ``M``'s mean square (so the depth's own noise
+    cancels), over ``spacing`` (metres between pixels at the object: so much a turn adds where it slides the points
+    between the depth's samples). About 0.5 or less for a surface of revolution; more where part of the shape is
+    not (a mug's handle in view). NaN where ``distance(M)`` is not finite.
     """
-    base = distance(M)
+    base = distance(M) if base is None else base
     if not np.isfinite(base):
         return float("nan")
     turned = [distance(turn(M, symmetry, s * np.radians(deg))) for s in (1, -1)]
@@ -184,7 +184,7 @@ class TrackedMotion:
                                      source)
             qual.update(turn_fitted=fitted, turn_refused=refused, turn_pin=pins)  # what refuted it (the refit: none)
         support = np.where(qual["refined"] > 0, qual["refine_fitness"], 0.0) if self.refine else None  # pins t
-        return MotionFit(M, kept, n0, qual, support, refuted=bool(refuted))
+        return MotionFit(M, kept, n0, qual, support, refuted=refuted)
 
     def fit_steps(self, clip, x: MotionInputs, xyz: np.ndarray, ok: np.ndarray, source) -> tuple[np.ndarray, dict]:
         """Rigid motions M(t) (T, 4, 4), each refined against the first-frame object cloud ``source``.
@@ -305,11 +305,11 @@ class TrackedMotion:
                 choices = [whole, tw]  # the pixels contradict the refinement's swing or position
         if self.twist_depth_ratio is not None:  # ... unless the depth contradicts the pixels
             geo = self._depth_distance(look, target, x.poses[t])
-            limit = self.twist_depth_ratio * geo(M)
-            out = next((P for P in choices if geo(P) <= limit), None)
+            at_M = geo(M)
+            out = next((P for P in choices if geo(P) <= self.twist_depth_ratio * at_M), None)
             look.turned.append(t)
             far = np.linalg.norm(target - x.poses[t][:3, 3], axis=1) if len(target) else np.full(1, np.nan)
-            look.pins[t] = turn_pin(geo, M, x.symmetry, np.median(far) / clip.K[0, 0])  # metres per pixel there
+            look.pins[t] = turn_pin(geo, M, x.symmetry, np.median(far) / clip.K[0, 0], base=at_M)  # metres per px
             if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
                 look.refused.append(t)
                 out = M if self.pose_polish_ratio is None else \
