@@ -83,6 +83,12 @@ class CurationConfig:
             and 2 % depth error, no kept clip has a second step without tracks more than 9.6° off (raw take 3 at
             exact depth, a container turned over and 0.24° off: 12.6°, 9.6°, 8.9°; a mug flipped and refitted as
             not symmetric: 10.7°, then 3.0°). None: no test.
+        lost_disagreement_deg: ... and a clip is dropped where, over its steps without tracks (two or more
+            measured), the pixels' fit and the refinement's pose disagree by more than this in the median (degrees):
+            there the refinement alone pins the pose, and a clip tracked at most steps hides a contradicted run in
+            the median over the whole clip (a raw diagnosis take of a bowl handed over, 13-15° off at 1 % and 2 %:
+            3.85-3.91° over its 14-15 steps without tracks, 1.3-2.1° over the clip). 3.5: on the tuning seeds at
+            exact, 1 % and 2 % depth error no kept clip is over 3.34° (a bowl turned, 1.34° off at 1 %). None: no test.
         min_pinned_share: drop a clip where the refinement against the first frame was accepted with
             ``min_refine_fitness`` at fewer than this share of its steps: its motion then rests on the 2D tracks
             alone (a raw held-out take of a 114-pixel container, 46° off at exact depth). Every clip kept on the
@@ -101,6 +107,7 @@ class CurationConfig:
     drop_out_of_frame: bool = True
     max_pose_disagreement_deg: float | None = 2.8
     step_disagreement: tuple[float, int] | None = (10.0, 2)
+    lost_disagreement_deg: float | None = 3.5
     min_pinned_share: float | None = 0.5
 
 

@@ -115,7 +115,8 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     it is leaving the image, and the surface the refinement holds at the border need not be its own.
     ``pose_disagreement`` (T,): degrees between the refinement's pose and the pixels' fit, NaN where
     not measured: their median (``cfg.max_pose_disagreement_deg``), and no step with lost tracks counts as pinned
-    by the refinement where the pixels contradict it at such steps (``cfg.step_disagreement``). A clip whose
+    by the refinement where the pixels contradict it at such steps (``cfg.step_disagreement``), nor is a clip kept
+    whose steps without tracks disagree by more than ``cfg.lost_disagreement_deg`` in the median. A clip whose
     refinement pins too few steps is dropped too
     (``cfg.min_pinned_share``; ``refine_fitness`` None: no refinement ran), and one with fewer than
     ``cfg.min_inner_pixels`` first-frame object pixels with depth inside the outline (``inner_pixels``, as at 448²:
@@ -147,7 +148,9 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
     if bad.size:
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "
                               f"{float(reg_fitness[bad[0]]):.2f} < {cfg.min_reg_fitness})")
-    return _disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg) or _unpinned_drop(refine_fitness, cfg)
+    return (_disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg)
+            or _lost_disagreement_drop(pose_disagreement, kept < cfg.min_track_fraction, cfg.lost_disagreement_deg)
+            or _unpinned_drop(refine_fitness, cfg))
 
 
 def _unpinned_drop(refine_fitness, cfg) -> Drop | None:
@@ -159,6 +162,20 @@ def _unpinned_drop(refine_fitness, cfg) -> Drop | None:
         return None
     return Drop("motion", f"the refinement against the first frame is accepted at only {100 * share:.0f}% of the "
                           f"steps (< {100 * cfg.min_pinned_share:.0f}%): the motion rests on the 2D tracks alone")
+
+
+def _lost_disagreement_drop(disagreement, lost: np.ndarray, limit: float | None) -> Drop | None:
+    """A :class:`Drop` where the shape and the pixels disagree by more than ``limit`` (median) where tracks are lost.
+
+    ``lost`` (T,): the steps without tracks, where the refinement alone pins the pose; at least 2 of them measured.
+    """
+    d = np.asarray([] if disagreement is None else disagreement, float)
+    d = d[np.asarray(lost, bool) & np.isfinite(d)] if d.size else d
+    if limit is None or d.size < 2 or float(np.median(d)) <= limit:
+        return None
+    return Drop("motion", f"where the tracks are lost, the refinement (the shape) and the pixels disagree on the pose "
+                          f"by {float(np.median(d)):.2f} deg (median over {d.size} steps; > {limit}): the surface the "
+                          "refinement holds there does not pin the rotation")
 
 
 def _disagreement_drop(disagreement, limit: float | None) -> Drop | None:

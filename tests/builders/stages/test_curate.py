@@ -130,6 +130,22 @@ def test_a_refinement_does_not_pin_a_step_where_the_pixels_contradict_it():
     assert check(**common(**run, pose_disagreement=dis, cfg=off)) is None
 
 
+def test_a_clip_whose_steps_without_tracks_the_pixels_contradict_is_dropped():
+    """A bowl handed over, its tracks lost at its last steps: the pixels' fit is 3-8° off the refinement's pose there,
+    under the 10° of ``step_disagreement``, and the tracked steps agree (raw diagnosis take 1295, 13-15° off)."""
+    nan = float("nan")
+    kept = np.r_[np.ones(6), np.full(4, 0.1)]
+    dis = np.r_[nan, np.full(5, 0.5), 8.0, 3.9, 4.2, 3.0]  # the median of the clip: 0.5; of the lost steps: 4.05
+    run = dict(track_kept=kept, refine_fitness=np.full(10, 0.8), reg_fitness=np.ones(10))
+    drop = check(**common(**run, pose_disagreement=dis))
+    assert drop.stage == "motion" and "where the tracks are lost" in drop.reason
+    assert "by 4.05 deg (median over 4 steps; > 3.5)" in drop.reason
+    assert check(**common(**run, pose_disagreement=np.r_[dis[:6], 8.0, 3.0, 3.2, 3.0])) is None  # median 3.1
+    assert check(**common(**run, pose_disagreement=np.r_[dis[:6], 8.0, nan, nan, nan])) is None  # one measured
+    assert check(**common(**{**run, "track_kept": np.ones(10)}, pose_disagreement=dis)) is None  # tracked there
+    assert check(**common(**run, pose_disagreement=dis, cfg=CurationConfig(lost_disagreement_deg=None))) is None
+
+
 def test_a_clip_whose_refinement_pins_too_few_steps_is_dropped():
     """The tracks survive but the refinement is refused at most steps: the motion rests on the 2D tracks alone."""
     few = np.array([1.0, 0.9, 0.0, 0.0])  # step 0 does not count: 1 of 3 steps pinned
