@@ -103,7 +103,26 @@ def errors(res, gt) -> dict:
     if gt.get("symmetric"):
         out["gd_about_axis_deg"], out["gd_off_axis_deg"] = twist_swing_deg(R_est, R_gt, np.asarray(gt["symmetry_axis"]))
         out["ade_axis_cm"] = 100 * axis_point_errors(res.positions, R_est, gt).mean()
+    out["gd_claim_deg"] = claimed_gd_deg(res, R_est, R_gt, np.degrees(gd.mean()))
     return {k: float(v) for k, v in out.items()}
+
+
+CLAIM_SILENT_DEG = 10.0  # a kept run whose sample claims a rotation this far off is counted as a silent error
+
+
+def claimed_gd_deg(res, R_est: np.ndarray, R_gt: np.ndarray, gd_deg: float) -> float:
+    """Mean rotation error (degrees) of what the sample's ``quality`` mark says is measured.
+
+    ``ok``: all of it (``gd_deg``); ``axis_symmetric``: all but the turn about the axis the sample names (its own
+    axis, not the truth's: a mark on the wrong axis claims the turn it hides); ``spherical``: nothing (NaN). GD obs
+    leaves out a truly symmetric object's turn whatever the mark; this is what a user of the sample is told.
+    """
+    mark = getattr(res.symmetry, "quality", "ok") if res.symmetry is not None else "ok"
+    if mark == "spherical":
+        return float("nan")
+    if mark == "axis_symmetric":
+        return twist_swing_deg(R_est, R_gt, np.asarray(res.symmetry.axis, float))[1]
+    return float(gd_deg)
 
 
 def axis_point_errors(positions: np.ndarray, R_est: np.ndarray, gt: dict) -> np.ndarray:
@@ -285,6 +304,10 @@ def summarise(rs: list[dict]) -> dict:
     out["marked"] = {"symmetric": sum(r["symmetric"] for r in marked), "other": sum(not r["symmetric"] for r in marked),
                      "missed": sum(r["symmetric"] and r.get("detected") == "ok" for r in ok)}
     out["tilt_split"] = tilt_split(ok)
+    claims = [r["gd_claim_deg"] for r in ok if np.isfinite(r.get("gd_claim_deg", float("nan")))]
+    out["claimed"] = {"n": len(claims), "gd_deg": float(np.mean(claims)) if claims else float("nan"),
+                      "worst_gd_deg": float(np.max(claims)) if claims else float("nan"),
+                      "silent": int(sum(c > CLAIM_SILENT_DEG for c in claims))}
     sym = [r for r in ok if "gd_about_axis_deg" in r]
     if sym:
         out["symmetric"] = {"n": len(sym), "gd_deg": float(np.mean([r["gd_deg"] for r in sym])),
@@ -372,6 +395,11 @@ def main() -> None:
                   f"{y['about_axis_deg']:.2f} (unobservable from shape), off it {y['off_axis_deg']:.2f}; "
                   f"quality field marks {m['symmetric']} of them (misses {m['missed']}) and {m['other']} others; ADE "
                   f"{y['ade_cm']:.2f} cm, at the axis {y['ade_axis_cm']:.2f}")
+        c = s["claimed"]
+        if c["n"]:
+            print(f"{'':<24}GD of what the samples' quality marks claim ({c['n']} runs, spheres claim none): "
+                  f"{c['gd_deg']:.2f} / {c['worst_gd_deg']:.2f}; {c['silent']} kept runs claim a rotation more than "
+                  f"{CLAIM_SILENT_DEG:g}° off")
         split = s["tilt_split"]
         if split and split["high"]["n"]:
             lo, hi = split["low"], split["high"]
