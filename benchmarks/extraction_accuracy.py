@@ -117,7 +117,7 @@ def claimed_gd_deg(res, R_est: np.ndarray, R_gt: np.ndarray, gd_deg: float) -> f
     axis, not the truth's: a mark on the wrong axis claims the turn it hides); ``spherical``: nothing (NaN). GD obs
     leaves out a truly symmetric object's turn whatever the mark; this is what a user of the sample is told.
     """
-    mark = getattr(res.symmetry, "quality", "ok") if res.symmetry is not None else "ok"
+    mark = getattr(res.symmetry, "quality", "ok")  # no symmetry test ran: as "ok"
     if mark == "spherical":
         return float("nan")
     if mark == "axis_symmetric":
