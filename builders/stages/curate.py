@@ -135,10 +135,11 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
                              f"2 px or more inside its outline (< {cfg.min_inner_pixels}): its depth is read at its "
                              "edges, where an estimate mixes it with the background")
     kept = np.asarray(track_kept, float)
-    lost, contradicted = kept < cfg.min_track_fraction, None
+    untracked, contradicted = kept < cfg.min_track_fraction, None
+    lost = untracked
     if refine_fitness is not None:
-        contradicted = _contradicted(pose_disagreement, lost, cfg)
-        lost &= ~_pinned(refine_fitness, plane_share, cfg, view, contradicted)
+        contradicted = _contradicted(pose_disagreement, untracked, cfg)
+        lost = untracked & ~_pinned(refine_fitness, plane_share, cfg, view, contradicted)
     if lost.any():
         t = int(np.flatnonzero(lost)[0])
         why = _why_not_pinned(t, refine_fitness, plane_share, cfg, view, contradicted, pose_disagreement)
@@ -149,7 +150,7 @@ def check(*, is_rigid: bool | None, seg_score: float, mask: np.ndarray, track_ke
         return Drop("camera", f"registration failed at step {int(bad[0])} (fitness "
                               f"{float(reg_fitness[bad[0]]):.2f} < {cfg.min_reg_fitness})")
     return (_disagreement_drop(pose_disagreement, cfg.max_pose_disagreement_deg)
-            or _lost_disagreement_drop(pose_disagreement, kept < cfg.min_track_fraction, cfg.lost_disagreement_deg)
+            or _disagreement_drop(pose_disagreement, cfg.lost_disagreement_deg, untracked)
             or _unpinned_drop(refine_fitness, cfg))
 
 
@@ -164,28 +165,19 @@ def _unpinned_drop(refine_fitness, cfg) -> Drop | None:
                           f"steps (< {100 * cfg.min_pinned_share:.0f}%): the motion rests on the 2D tracks alone")
 
 
-def _lost_disagreement_drop(disagreement, lost: np.ndarray, limit: float | None) -> Drop | None:
-    """A :class:`Drop` where the shape and the pixels disagree by more than ``limit`` (median) where tracks are lost.
+def _disagreement_drop(disagreement, limit: float | None, lost: np.ndarray | None = None) -> Drop | None:
+    """A :class:`Drop` where the shape and the pixels disagree on the pose by more than ``limit`` (median).
 
-    ``lost`` (T,): the steps without tracks, where the refinement alone pins the pose; at least 2 of them measured.
+    The median over the measured steps, or, with ``lost`` (T,), over the measured steps without tracks (at least
+    2), where the refinement alone pins the pose.
     """
-    d = np.asarray([] if disagreement is None else disagreement, float)
-    d = d[np.asarray(lost, bool) & np.isfinite(d)] if d.size else d
-    if limit is None or d.size < 2 or float(np.median(d)) <= limit:
+    if disagreement is None or limit is None:
         return None
-    return Drop("motion", f"where the tracks are lost, the refinement (the shape) and the pixels disagree on the pose "
-                          f"by {float(np.median(d)):.2f} deg (median over {d.size} steps; > {limit}): the surface the "
-                          "refinement holds there does not pin the rotation")
-
-
-def _disagreement_drop(disagreement, limit: float | None) -> Drop | None:
-    """A :class:`Drop` where the shape and the pixels disagree on the pose by more than ``limit`` (median)."""
-    d = np.asarray([] if disagreement is None else disagreement, float)
-    d = d[np.isfinite(d)]
-    if limit is None or not d.size:
+    d = np.asarray(disagreement, float)
+    d = d[np.isfinite(d) & (True if lost is None else np.asarray(lost, bool))]
+    if d.size < (1 if lost is None else 2) or float(np.median(d)) <= limit:
         return None
-    median = float(np.median(d))
-    if median <= limit:
-        return None
-    return Drop("motion", f"the refinement (the shape) and the pixels disagree on the pose by {median:.2f} "
-                          f"deg (median over {d.size} steps; > {limit}): the rotation is not pinned")
+    where, what = ("", "the rotation is not pinned") if lost is None else \
+        ("where the tracks are lost, ", "the surface the refinement holds there does not pin the rotation")
+    return Drop("motion", f"{where}the refinement (the shape) and the pixels disagree on the pose by "
+                          f"{float(np.median(d)):.2f} deg (median over {d.size} steps; > {limit}): {what}")
