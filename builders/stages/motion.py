@@ -23,6 +23,7 @@ from egotraj_builders.stages.refinement import GrowingModel, refine_step
 from egotraj_builders.stages.rotation import robust_kabsch, step_start
 from egotraj_builders.stages.symmetry import Symmetry
 from egotraj_builders.stages.track import lift_tracks
+from egotraj_builders.stages.turn_seen import least_seen_turn, pixel_spacing, turn_pin
 from egotraj_builders.stages.twist import (
     depth_residual,
     keep_twist,
@@ -32,7 +33,6 @@ from egotraj_builders.stages.twist import (
     pose_disagreement_deg,
     reprojection_px,
     revolved_surface,
-    turn,
     twist_by_photometry,
     twist_by_reprojection,
 )
@@ -53,23 +53,8 @@ class _Look:
     refused: list = field(default_factory=list)  # ... and those of them where the depth refused it
     pins: dict = field(default_factory=dict)  # step -> how far a turn moves the points off the depth (px)
     disagree: dict = field(default_factory=dict)  # step -> the pixels' pose against the refinement's (degrees)
+    seen: dict = field(default_factory=dict)  # step -> the turn pixels and depth see least (turn_seen.SeenTurn)
     occlusion: float = 0.03  # what lies this much in front of a point (relative) hides it (:func:`occlusion_margin`)
-
-
-def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0, base: float | None = None) -> float:
-    """How far a turn of ``M`` by +/- ``deg`` about ``symmetry``'s axis moves the points off the depth (pixels).
-
-    ``distance``: :func:`~egotraj_builders.stages.twist.depth_residual` of a motion (metres); ``base``: ``distance(M)``
-    where the caller has it. The root of what the turns add to ``M``'s mean square (so the depth's own noise
-    cancels), over ``spacing`` (metres between pixels at the object: so much a turn adds where it slides the points
-    between the depth's samples). About 0.5 or less for a surface of revolution; more where part of the shape is
-    not (a mug's handle in view). NaN where ``distance(M)`` is not finite.
-    """
-    base = distance(M) if base is None else base
-    if not np.isfinite(base):
-        return float("nan")
-    turned = [distance(turn(M, symmetry, s * np.radians(deg))) for s in (1, -1)]
-    return float(np.sqrt(max(0.0, (turned[0] ** 2 + turned[1] ** 2) / 2 - base ** 2)) / spacing)
 
 
 class TrackedMotion:
@@ -197,7 +182,9 @@ class TrackedMotion:
         ``turn_pin`` (:func:`turn_pin` of the refinement's pose, pixels; NaN where no
         pixels' turn was fitted) and ``pose_disagreement_deg`` (:func:`pose_disagreement_deg` of the refinement's
         pose and the pixels' whole fit unbounded, a flat lid's too; NaN where none ran: a sphere, a step not
-        refined, the fits off, no pixel).
+        refined, the fits off, no pixel); ``turn_sd_deg`` and ``turn_sd_axis`` (T, 3): the turn that pixels and
+        depth hold least at the pixels' fit (:func:`least_seen_turn`; NaN and zeros where none ran), its axis
+        carried back to t = 0 by the motion kept.
         """
         T = len(xyz)
         M = np.tile(np.eye(4), (T, 1, 1))
@@ -229,13 +216,17 @@ class TrackedMotion:
                 refined[t] = 1.0
                 M[t] = self._twist(clip, x, M[t], init, M[t - 1], xyz[0], sel, t, look, source, target)
             reproj[t] = err(M[t])  # of the motion as kept
-        turns, disagree, pins = np.zeros((2, T)), np.full(T, np.nan), np.full(T, np.nan)
+        turns, (disagree, pins, seen), axes = np.zeros((2, T)), np.full((3, T), np.nan), np.zeros((T, 3))
         turns[0, look.turned], turns[1, look.refused] = 1.0, 1.0
-        disagree[list(look.disagree)] = list(look.disagree.values())
-        pins[list(look.pins)] = list(look.pins.values())
+        for out, steps in ((disagree, look.disagree), (pins, look.pins),
+                           (seen, {k: v.sd_deg for k, v in look.seen.items()})):
+            out[list(steps)] = list(steps.values())
+        for k, v in look.seen.items():  # the axis on the object: where it was at t = 0
+            axes[k] = M[k, :3, :3].T @ v.axis
         return M, {"refine_fitness": fit_q, "refine_rmse": rmse_q, "refined": refined, "reproj_px": reproj,
                    "inconsistent": refused, "turn_fitted": turns[0], "turn_refused": turns[1],
-                   "pose_disagreement_deg": disagree, "turn_pin": pins}
+                   "pose_disagreement_deg": disagree, "turn_pin": pins, "turn_sd_deg": seen,
+                   "turn_sd_axis": axes}
 
     def _twist(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, X0: np.ndarray,
                sel: np.ndarray, t: int, look: _Look, source=None, target: np.ndarray | None = None) -> np.ndarray:
@@ -260,7 +251,7 @@ class TrackedMotion:
                 return self._photometric_twist(clip, x, M, init, M_prev, t, look, target)
         out = twist_by_reprojection(M, X0, x.tracks.uv[t], sel, clip.K, x.poses[t], x.symmetry)
         if look.source is not None and self.pose_polish_ratio is not None:  # a flat lid: the pixels' pose, only
-            self._pixels_pose(clip, x, M, init, M_prev, t, look, source)  # to be compared with the shape's (curation)
+            self._pixels_pose(clip, x, M, init, M_prev, t, look, source, target=target)  # compared with the shape's
         return out if look.source is None else self._depth_checked(out, M, look, target, x.poses[t], t)
 
     def _depth_checked(self, turned: np.ndarray, M: np.ndarray, look: _Look, target, pose_t, t: int) -> np.ndarray:
@@ -299,6 +290,7 @@ class TrackedMotion:
             args = (refs, look.surface, tuple(a[0] for a in grey[t]), clip.K, x.poses[t], x.depth[t], look.occlusion)
             whole, free = pose_by_photometry([out, init], *args, range_from=M, unbounded=True)
             look.disagree[t] = pose_disagreement_deg(M, free, x.symmetry)
+            look.seen[t] = least_seen_turn(whole, *args, shape=self._shape(look, target))
             tw = keep_twist(M, whole, x.symmetry)  # the fit's turn about the axis; the rest as the refinement has it
             choices = [whole, tw] if self.twist_polish == "pose" else [tw]
             if self.twist_polish == "auto" and photometric_cost(tw, *args) > 4.0 * photometric_cost(whole, *args):
@@ -308,8 +300,7 @@ class TrackedMotion:
             at_M = geo(M)
             out = next((P for P in choices if geo(P) <= self.twist_depth_ratio * at_M), None)
             look.turned.append(t)
-            far = np.linalg.norm(target - x.poses[t][:3, 3], axis=1) if len(target) else np.full(1, np.nan)
-            look.pins[t] = turn_pin(geo, M, x.symmetry, np.median(far) / clip.K[0, 0], base=at_M)  # metres per px
+            look.pins[t] = turn_pin(geo, M, x.symmetry, pixel_spacing(target, x.poses[t], clip.K), base=at_M)
             if out is None:  # the depth refuses what the pixels see as a turn: not a surface of revolution here
                 look.refused.append(t)
                 out = M if self.pose_polish_ratio is None else \
@@ -338,7 +329,7 @@ class TrackedMotion:
         where ``M`` costs ``pose_polish_ratio`` times as much in the pixels, and the depth does not
         contradict the fit (``twist_depth_ratio``; ``geo``: :meth:`_depth_distance` where the caller has it).
         """
-        fit = self._pixels_pose(clip, x, M, init, M_prev, t, look, source, centre)
+        fit = self._pixels_pose(clip, x, M, init, M_prev, t, look, source, centre, target)
         if fit is None or photometric_cost(M, *fit[1]) <= self.pose_polish_ratio * photometric_cost(fit[0], *fit[1]):
             return M
         if self.twist_depth_ratio is not None:
@@ -348,10 +339,12 @@ class TrackedMotion:
         return fit[0]
 
     def _pixels_pose(self, clip, x: MotionInputs, M: np.ndarray, init: np.ndarray, M_prev: np.ndarray, t: int,
-                     look: _Look, source, centre: np.ndarray | None = None) -> tuple[np.ndarray, tuple] | None:
+                     look: _Look, source, centre: np.ndarray | None = None,
+                     target: np.ndarray | None = None) -> tuple[np.ndarray, tuple] | None:
         """:meth:`_photometric_polish`'s fit: ``(the pixels' pose, its problem)``; None where no point faces the camera.
 
-        Records the fit's disagreement with the refinement's ``M`` in ``look`` (not for a sphere).
+        Records the fit's disagreement with the refinement's ``M`` in ``look`` (not for a sphere), and its least-seen
+        turn (with frame t's points ``target``, the depth's say too).
         """
         if look.source is None:
             look.source = facing_normals(source, x.poses[0][:3, 3])
@@ -370,7 +363,14 @@ class TrackedMotion:
             c_t = transform_points(M, centre[None])[0]
             starts = [M, *(se3(S[:3, :3], c_t - S[:3, :3] @ centre) for S in ([init, M_prev] if t > 1 else [init]))]
             whole = pose_by_photometry(starts, *args, about=centre)
+        look.seen[t] = least_seen_turn(whole, *args, shape=self._shape(look, target))
         return whole, args
+
+    def _shape(self, look: _Look, target: np.ndarray | None) -> tuple | None:
+        """:func:`least_seen_turn`'s ``shape``: the first frame's points against frame t's ``target``; None without."""
+        if target is None or not len(target):
+            return None
+        return look.source[0], look.source[1], cKDTree(target), self.refine_max_dist
 
     def _depth_distance(self, look: _Look, target: np.ndarray, pose_t: np.ndarray):
         """:func:`depth_residual` of a motion, against frame t's points ``target`` seen from ``pose_t``."""

@@ -136,7 +136,7 @@ def revolved_surface(points: np.ndarray, symmetry, *, bin_m: float = 0.004, step
     return X.reshape(-1, 3), n.reshape(-1, 3)
 
 
-def _facing(Y: np.ndarray, normals: np.ndarray, pose: np.ndarray, min_cos: float) -> np.ndarray:
+def facing(Y: np.ndarray, normals: np.ndarray, pose: np.ndarray, min_cos: float) -> np.ndarray:
     """Where points ``Y`` (..., 3) with unit ``normals`` face the camera at ``pose`` by more than ``min_cos``."""
     view = pose[:3, 3] - Y
     return (normals * view).sum(-1) > min_cos * np.sqrt((view * view).sum(-1))
@@ -152,12 +152,12 @@ def _seen(T: np.ndarray, X: np.ndarray, n: np.ndarray, pose: np.ndarray, grey: n
     """
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     Y = X @ Rt + T[..., None, :3, 3]  # matmul, not einsum: this runs for every angle of the search
-    facing = _facing(Y, n @ Rt, pose, min_cos)
+    front = facing(Y, n @ Rt, pose, min_cos)
     to_cam = np.linalg.inv(pose)
     cam = Y @ to_cam[:3, :3].T + to_cam[:3, 3]
     uv = geometry.project(cam, K)
     g = sample_grey(grey, uv.reshape(-1, 2)).reshape(uv.shape[:-1])
-    g[~facing] = np.nan
+    g[~front] = np.nan
     if depth is not None:
         u, v, _ = geometry.pixel_index(uv, depth.shape)
         with np.errstate(invalid="ignore"):
@@ -279,7 +279,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     """
     from scipy.spatial.transform import Rotation
 
-    tried = [(S, _photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points))
+    tried = [(S, photometric_problem(S, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points))
              for S in starts]
     best, (problem, cost0, c, (A, b, used)) = min(tried, key=lambda sp: sp[1][1])
     if problem is None or not np.isfinite(cost0):
@@ -311,7 +311,7 @@ def pose_by_photometry(starts: list[np.ndarray], refs: list[tuple], surface: tup
     return (out, fit) if unbounded else out
 
 
-def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points):
+def photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points):
     """:func:`pose_by_photometry`'s problem about ``M``.
 
     ``(normal equations as a function of the correction D, or None; the cost at M; the points' centre; the
@@ -321,16 +321,16 @@ def _photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlu
 
     X, n = surface
     Y0 = transform_points(M, X)
-    facing = _facing(Y0, n @ M[:3, :3].T, pose, min_cos)
+    front = facing(Y0, n @ M[:3, :3].T, pose, min_cos)
     sets = []
     for M_ref, grey_ref, pose_ref, depth_ref in refs:
         I0 = _seen(M_ref, X, n, pose_ref, grey_ref, K, min_cos, depth_ref, occlusion)
-        keep = np.isfinite(I0) & facing
+        keep = np.isfinite(I0) & front
         if keep.sum() >= min_points:
             sets.append((keep, I0[keep]))
     if not sets:
         return None, np.inf, None, (None, None, 0)
-    c = Y0[facing].mean(0)
+    c = Y0[front].mean(0)
     grads = tuple({1: a} for a in frame)
     inv, dep = {1: np.linalg.inv(pose)}, None if depth is None else {1: depth}
 
@@ -359,7 +359,7 @@ def depth_residual(M: np.ndarray, points: np.ndarray, normals: np.ndarray, targe
     is not symmetric, or a swing the depth does not allow, raises it. inf with fewer than ``min_points``.
     """
     Y = points @ M[:3, :3].T + M[:3, 3]
-    seen = _facing(Y, normals @ M[:3, :3].T, pose, min_cos)
+    seen = facing(Y, normals @ M[:3, :3].T, pose, min_cos)
     if seen.sum() < min_points or target.n == 0:
         return float("inf")
     d = np.minimum(target.query(Y[seen], k=1, distance_upper_bound=max_dist)[0], max_dist)
@@ -387,4 +387,4 @@ def photometric_cost(M: np.ndarray, refs: list[tuple], surface, frame: tuple, K:
                      depth: np.ndarray | None = None, occlusion: float = 0.03, *, min_cos: float = 0.3,
                      min_points: int = 50) -> float:
     """:func:`pose_by_photometry`'s cost (robust mean squared grey-level difference) of the motion ``M``; inf unseen."""
-    return float(_photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)[1])
+    return float(photometric_problem(M, refs, surface, frame, K, pose, depth, min_cos, occlusion, min_points)[1])

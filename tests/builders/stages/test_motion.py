@@ -10,6 +10,7 @@ pytest.importorskip("open3d")
 
 from egotraj_builders.stages.motion import MotionInputs, TrackedMotion
 from egotraj_builders.stages.track import Tracks
+from egotraj_builders.stages.turn_seen import SeenTurn
 from egotraj_builders.stages.twist import reprojection_px
 from scipy.spatial.transform import Rotation
 
@@ -242,6 +243,7 @@ def test_a_turn_the_depth_refuses_falls_back_to_the_ordinary_pixel_fit(monkeypat
     monkeypatch.setattr(motion, "pose_by_photometry", lambda starts, *a, **k: (turned, turned) if k.get("unbounded")
                         else turned)
     monkeypatch.setattr(motion, "photometric_cost", lambda P, *a, **k: 1.0)
+    monkeypatch.setattr(motion, "least_seen_turn", lambda *a, **k: SeenTurn(0.1, np.array([0.0, 1.0, 0.0])))
     monkeypatch.setattr(motion, "blurred_greys", lambda rgb, cache, frames: {k: ((np.zeros((1, 4, 4)),) * 3,)
                                                                              for k in frames})
     # the depth: the refinement's pose fits; the turn moves the points 2 (refused) or 1.2 (kept) times as far

@@ -28,14 +28,16 @@ K = np.array([[220.0, 0, 80], [0, 220.0, 60], [0, 0, 1]])
 AXIS, BASE = np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.05, 0.45])  # upright can, first-frame camera
 
 
-def _frames(turn_deg: float, hand: bool | str, shift=(0.0, 0.0, 0.0)):
+def _frames(turn_deg: float, hand: bool | str, shift=(0.0, 0.0, 0.0), texture: Texture | None = None, mesh=None):
     """Frames 0 and 1 (rgb, depth) of a textured can turned by ``turn_deg`` about its axis between them.
 
     ``shift``: metres the can moves too (first-frame camera coordinates). ``hand``: a finger in front of the can,
     or ``"on"`` the can: 8 mm thick, its front 1.5-2.7 % nearer the camera than the surface behind it.
+    ``texture``, ``mesh``: the can's, instead of a random texture and a cylinder.
     """
     rng = np.random.default_rng(4)
-    can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48), Texture.random(rng, (10, 25)))
+    tex = Texture.random(rng, (10, 25))
+    can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48) if mesh is None else mesh, tex if texture is None else texture)
     wall = Body.from_mesh("wall", 2, _box(2.0, 2.0, 0.01), Texture.random(rng, (3, 6)))
     T0 = se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), BASE)  # body z up the image
     T1 = se3(np.eye(3), shift) @ T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
@@ -198,7 +200,7 @@ def _mug(step_m: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
 def test_turn_pin_says_whether_the_depth_holds_a_turn_about_the_axis(handle):
     """A can turned about its axis stays where the depth is; a mug's handle in view does not: TrackedMotion's
     ``pin_m`` takes such a step as one that refutes the symmetry mark."""
-    from egotraj_builders.stages.motion import turn_pin
+    from egotraj_builders.stages.turn_seen import turn_pin
     from scipy.spatial import cKDTree
 
     X, N = _mug() if handle else _prism(None)
@@ -211,3 +213,40 @@ def test_turn_pin_says_whether_the_depth_holds_a_turn_about_the_axis(handle):
     pixel = 0.45 / K[0, 0]  # metres between pixels at the can
     pin = turn_pin(lambda M: depth_residual(M, X[seen], N[seen], target, np.eye(4), 0.01), truth, sym, pixel)
     assert (pin > 0.4) if handle else (pin < 0.1), pin  # pixels
+
+
+RINGS = Texture(np.array([0.2, 0.3, 0.7]), np.array([0.8, 0.7, 0.2]),  # every wave along the can's own axis (body z)
+                2 * np.pi * np.outer([20.0, 33.0, 27.0, 41.0], [0.0, 0.0, 1.0]), np.array([0.0, 1.0, 2.0, 3.0]))
+
+
+def _least_seen(texture, mesh=None, depth: bool = True):
+    """:func:`least_seen_turn` at the true motion of :func:`_frames`' object turned by 3°, and that motion."""
+    from egotraj_builders.stages.clouds import facing_normals, make_cloud
+    from egotraj_builders.stages.turn_seen import least_seen_turn
+    from scipy.spatial import cKDTree
+
+    (f0, f1), truth = _frames(3.0, False, texture=texture, mesh=mesh)
+    pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
+    X, n = facing_normals(make_cloud(pts[valid & f0[2]], voxel=0.003, normal_radius=0.03), np.zeros(3))  # as the motion stage has them
+    g0, g1 = (blurred_frames(grey_levels(f[0])[None], 1.0) for f in (f0, f1))
+    args = ([(np.eye(4), g0[0][0], np.eye(4), f0[1])], (X, n), tuple(a[0] for a in g1), K, np.eye(4), f1[1])
+    pts1, valid1 = backproject_depth(np.nan_to_num(f1[1]), K)
+    shape = (X, n, cKDTree(pts1[valid1 & f1[2]]), 0.01) if depth else None
+    return least_seen_turn(truth, *args, shape=shape), truth, args
+
+
+def test_the_least_seen_turn_is_the_one_neither_texture_nor_shape_shows():
+    """A can ringed by stripes about its axis shows a turn about that axis only in its facets' shading, and its
+    shape not at all; a random texture shows it. A box's shape holds that turn where its rings do not."""
+    textured = _least_seen(None)[0]
+    rings, truth, args = _least_seen(RINGS)
+    assert rings.sd_deg > 2.5 * textured.sd_deg, (rings, textured)  # 0.16 against 0.06 degrees
+    assert abs(rings.axis @ truth[:3, :3] @ AXIS) > 0.99, rings  # about the can's axis, where the truth puts it at t
+    assert rings.sd_deg > 0.8 * _least_seen(RINGS, depth=False)[0].sd_deg  # the depth adds little there (0.19)
+    box = _box(0.05, 0.05, 0.10)
+    alone, held = _least_seen(RINGS, box, depth=False)[0], _least_seen(RINGS, box)[0]
+    assert held.sd_deg < 0.5 * alone.sd_deg, (alone, held)  # a box's turn about its rings' axis: 0.33 -> 0.13
+    away = se3(Rotation.from_euler("y", 180, degrees=True).as_matrix(), np.zeros(3))
+    from egotraj_builders.stages.turn_seen import least_seen_turn
+
+    assert np.isnan(least_seen_turn(away, *args).sd_deg)  # the camera sees none of it
