@@ -50,6 +50,8 @@ def make_record(task, res, cfg, *, jpeg_quality: int = 90) -> dict:
         "seg_score": float(res.seg_score), "pipeline_version": __version__,
         "quality": res.symmetry.quality if res.symmetry is not None else "ok",
         "symmetry_axis": np.asarray(res.symmetry.axis if res.symmetry is not None else np.zeros(3), np.float32),
+        "turn_sd_deg": np.asarray(q.get("turn_sd_deg", np.full(T, np.nan)), np.float32),
+        "turn_sd_axis": np.asarray(q.get("turn_sd_axis", np.zeros((T, 3))), np.float32),
         "backends": json.dumps(backends_used(cfg, q), sort_keys=True), "params_hash": cfg.params_hash(),
     }
     validate(rec, where=task.key)

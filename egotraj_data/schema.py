@@ -24,7 +24,7 @@ import numpy as np
 from egotraj_data.conventions import Frame
 from egotraj_data.errors import SchemaError
 
-SCHEMA_VERSION = "1.1"  # 1.1: optional quality and symmetry_axis
+SCHEMA_VERSION = "1.2"  # 1.1: optional quality and symmetry_axis; 1.2: optional turn_sd_deg and turn_sd_axis
 META_MEMBER = "meta.json"
 KEY_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
 SOURCES = ("egoexo4d", "hot3d", "synthetic")
@@ -54,6 +54,7 @@ class Field:
         required: whether every record must carry it.
         group: section of the table (identity, language, camera, observation, trajectory, quality).
         choices: allowed values for a string field, if closed.
+        nan_missing: a float field whose NaN entries mark values not measured (other fields must be finite).
     """
 
     name: str
@@ -65,6 +66,7 @@ class Field:
     required: bool = True
     group: str = "identity"
     choices: tuple[str, ...] | None = None
+    nan_missing: bool = False
 
     @property
     def is_scalar(self) -> bool:
@@ -77,8 +79,9 @@ class Field:
         return self.dtype in _ENCODINGS
 
 
-def _f(name, dtype, shape=(), unit="", frame=Frame.NONE, desc="", required=True, group="", choices=None):
-    return Field(name, dtype, tuple(shape), unit, frame, desc, required, group, choices)
+def _f(name, dtype, shape=(), unit="", frame=Frame.NONE, desc="", required=True, group="", choices=None,
+       nan_missing=False):
+    return Field(name, dtype, tuple(shape), unit, frame, desc, required, group, choices, nan_missing)
 
 
 _CAM = Frame.FIRST_CAMERA
@@ -148,6 +151,12 @@ FIELDS: tuple[Field, ...] = (
        "axis; 'ok' otherwise", required=False, group="quality", choices=QUALITIES),
     _f("symmetry_axis", "float32", (3,), frame=_CAM, desc="unit symmetry axis of the object at the first frame "
        "(zeros unless quality is 'axis_symmetric')", required=False, group="quality"),
+    _f("turn_sd_deg", "float32", ("T",), unit="deg", desc="per step, the standard deviation of the rotation about "
+       "the axis that the pixels and the depth hold least (turn_sd_axis), from their information at the fit; a lower "
+       "bound (their errors taken as independent): compare steps and samples; 180 where they hold none of it, NaN "
+       "where no such fit ran", required=False, group="quality", nan_missing=True),
+    _f("turn_sd_axis", "float32", ("T", 3), frame=_CAM, desc="per step, that least-held axis on the object, where "
+       "it was at the first frame (unit; zeros where turn_sd_deg is NaN)", required=False, group="quality"),
     _f("pipeline_version", "string", desc="egotraj version that produced the sample", group="quality"),
     _f("backends", "string", desc="JSON object: stage name -> backend name", group="quality"),
     _f("params_hash", "string", desc="sha256 (first 16 hex) of the extraction parameters", group="quality"),
@@ -297,8 +306,9 @@ def _check_array(f: Field, v: Any, dims: dict[str, tuple[int, str]]) -> str | No
             return f"expected encoded bytes or an array of {want}, got {a.dtype}"
     elif a.dtype.kind not in "biuf":
         return f"expected a numeric array ({f.dtype}), got dtype {a.dtype}"
-    elif f.dtype.startswith("float") and not np.all(np.isfinite(a)):
-        return f"contains {int(np.size(a) - np.isfinite(a).sum())} non-finite value(s)"
+    elif f.dtype.startswith("float") and not np.all(np.isfinite(a) | (f.nan_missing & np.isnan(a))):
+        bad = int(np.size(a) - (np.isfinite(a) | (f.nan_missing & np.isnan(a))).sum())
+        return f"contains {bad} {'infinite' if f.nan_missing else 'non-finite'} value(s)"
     if a.ndim != len(f.shape):
         return f"expected shape {_fmt_shape(f.shape)}, got {a.shape}"
     for want, got in zip(f.shape, a.shape):

@@ -139,3 +139,17 @@ def test_quality_marks_symmetric_objects_and_is_optional(record_factory):
     with pytest.raises(SchemaError, match="symmetry_axis"):
         schema.validate(record_factory(quality="axis_symmetric", symmetry_axis=np.zeros(2, np.float32)))
     assert schema.FIELDS_BY_NAME["quality"].choices == schema.QUALITIES
+
+
+def test_the_least_held_turn_per_step_is_optional_and_nan_where_not_measured(record_factory):
+    T = len(record_factory()["positions"])
+    sd = np.r_[np.nan, np.full(T - 1, 0.2)].astype(np.float32)  # step 0: no fit runs there
+    axis = np.tile(np.array([0.0, 1.0, 0.0], np.float32), (T, 1))
+    schema.validate(record_factory(turn_sd_deg=sd, turn_sd_axis=axis))
+    with pytest.raises(SchemaError, match="'turn_sd_deg': contains 1 infinite"):
+        schema.validate(record_factory(turn_sd_deg=np.r_[np.inf, sd[1:]].astype(np.float32), turn_sd_axis=axis))
+    with pytest.raises(SchemaError, match="turn_sd_axis"):
+        schema.validate(record_factory(turn_sd_deg=sd, turn_sd_axis=axis[:, :2]))
+    with pytest.raises(SchemaError, match="turn_sd_deg"):  # one per step: its T is the trajectory's
+        schema.validate(record_factory(turn_sd_deg=sd[:-1], turn_sd_axis=axis))
+    assert not schema.FIELDS_BY_NAME["positions"].nan_missing  # elsewhere NaN stays an error
