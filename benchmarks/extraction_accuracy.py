@@ -176,6 +176,13 @@ def _min(values) -> float | None:
     return None if values is None or not len(values) else float(np.min(values))
 
 
+def _median_measured(values) -> float | None:
+    """The median of a run's per-step ``values`` over the steps measured (not NaN); None where none is."""
+    v = np.asarray([] if values is None else values, float)
+    v = v[~np.isnan(v)]
+    return float(np.median(v)) if len(v) else None
+
+
 def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
     """The benchmark's row for one extraction ``res`` against the ground truth dict ``gt``."""
     sc = res.quality.get("object_scale") or {}
@@ -187,7 +194,8 @@ def score(res, gt: dict, seed: int, n_frames: float, seconds: float) -> dict:
            "category": gt.get("category"), "symmetric": bool(gt.get("symmetric")), "s_per_frame": seconds / n_frames,
            "n_frames": n_frames, "kept": res.positions is not None and res.dropped is None,
            "drop": None if res.dropped is None else f"{res.dropped.stage}: {res.dropped.reason}",
-           "detected": None if res.symmetry is None else res.symmetry.quality}
+           "detected": None if res.symmetry is None else res.symmetry.quality,
+           "turn_sd_deg": _median_measured(res.quality.get("turn_sd_deg"))}
     if res.positions is not None:
         row.update(errors(res, gt))
     R_gt = G.rotvec_to_matrix(np.asarray(gt["rotvecs"]))
@@ -291,6 +299,19 @@ def tilt_split(ok: list[dict]) -> dict | None:
             for name, k in (("low", x < TILT_SPLIT), ("high", x >= TILT_SPLIT))}
 
 
+TURN_SD_SPLIT = (0.3, 1.0)  # degrees: the bins of a run's median turn_sd_deg (the record's), chosen a priori
+
+
+def turn_sd_split(ok: list[dict]) -> list[dict]:
+    """Claimed GD of kept runs binned by their median ``turn_sd_deg`` (under 0.3°, 0.3-1°, from 1°; not measured)."""
+    edges = (0.0, *TURN_SD_SPLIT, np.inf)
+    rs = [r for r in ok if np.isfinite(r.get("gd_claim_deg", float("nan")))]
+    bins = [[r for r in rs if r.get("turn_sd_deg") is not None and lo <= r["turn_sd_deg"] < hi]
+            for lo, hi in zip(edges[:-1], edges[1:])] + [[r for r in rs if r.get("turn_sd_deg") is None]]
+    return [{"n": len(b), "gd_deg": float(np.mean([r["gd_claim_deg"] for r in b])) if b else float("nan"),
+             "worst_gd_deg": float(np.max([r["gd_claim_deg"] for r in b])) if b else float("nan")} for b in bins]
+
+
 def summarise(rs: list[dict]) -> dict:
     """Mean and worst clip over the kept clips, the yield, and the symmetric clips' split."""
     ok = [{**r, "gd_obs_deg": r.get("gd_off_axis_deg", r.get("gd_deg")), "ade_obs_cm": r.get("ade_axis_cm", r.get("ade_cm"))}
@@ -303,7 +324,7 @@ def summarise(rs: list[dict]) -> dict:
     marked = [r for r in ok if r.get("detected") not in (None, "ok")]
     out["marked"] = {"symmetric": sum(r["symmetric"] for r in marked), "other": sum(not r["symmetric"] for r in marked),
                      "missed": sum(r["symmetric"] and r.get("detected") == "ok" for r in ok)}
-    out["tilt_split"] = tilt_split(ok)
+    out["tilt_split"], out["turn_sd_split"] = tilt_split(ok), turn_sd_split(ok)
     claims = [r["gd_claim_deg"] for r in ok if np.isfinite(r.get("gd_claim_deg", float("nan")))]
     out["claimed"] = {"n": len(claims), "gd_deg": float(np.mean(claims)) if claims else float("nan"),
                       "worst_gd_deg": float(np.max(claims)) if claims else float("nan"),
@@ -400,6 +421,10 @@ def main() -> None:
             print(f"{'':<24}GD of what the samples' quality marks claim ({c['n']} runs, spheres claim none): "
                   f"{c['gd_deg']:.2f} / {c['worst_gd_deg']:.2f}; {c['silent']} kept runs claim a rotation more than "
                   f"{CLAIM_SILENT_DEG:g}° off")
+        if c["n"]:
+            cells = ", ".join(f"{name} {b['gd_deg']:.2f} / {b['worst_gd_deg']:.2f} ({b['n']})" for name, b in
+                              zip(("under 0.3°", "0.3-1°", "from 1°", "not measured"), s["turn_sd_split"]) if b["n"])
+            print(f"{'':<24}that GD by the samples' turn_sd_deg (median step): {cells}")
         split = s["tilt_split"]
         if split and split["high"]["n"]:
             lo, hi = split["low"], split["high"]
