@@ -93,7 +93,6 @@ def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0
     return float(np.sqrt(max(0.0, (turned[0] ** 2 + turned[1] ** 2) / 2 - base ** 2)) / spacing)
 
 
-
 def pixel_spacing(target: np.ndarray, pose: np.ndarray, K: np.ndarray) -> float:
     """Metres between neighbouring pixels at the object (:func:`turn_pin`'s ``spacing``); NaN without points.
 

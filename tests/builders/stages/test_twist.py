@@ -37,7 +37,8 @@ def _frames(turn_deg: float, hand: bool | str, shift=(0.0, 0.0, 0.0), texture: T
     """
     rng = np.random.default_rng(4)
     tex = Texture.random(rng, (10, 25))
-    can = Body.from_mesh("can", 1, _cyl(0.035, 0.10, res=48) if mesh is None else mesh, tex if texture is None else texture)
+    mesh = _cyl(0.035, 0.10, res=48) if mesh is None else mesh
+    can = Body.from_mesh("can", 1, mesh, tex if texture is None else texture)
     wall = Body.from_mesh("wall", 2, _box(2.0, 2.0, 0.01), Texture.random(rng, (3, 6)))
     T0 = se3(Rotation.from_euler("x", 90, degrees=True).as_matrix(), BASE)  # body z up the image
     T1 = se3(np.eye(3), shift) @ T0 @ se3(Rotation.from_euler("z", turn_deg, degrees=True).as_matrix(), np.zeros(3))
@@ -227,7 +228,8 @@ def _least_seen(texture, mesh=None, depth: bool = True):
 
     (f0, f1), truth = _frames(3.0, False, texture=texture, mesh=mesh)
     pts, valid = backproject_depth(np.nan_to_num(f0[1]), K)
-    X, n = facing_normals(make_cloud(pts[valid & f0[2]], voxel=0.003, normal_radius=0.03), np.zeros(3))  # as the motion stage has them
+    cloud = make_cloud(pts[valid & f0[2]], voxel=0.003, normal_radius=0.03)
+    X, n = facing_normals(cloud, np.zeros(3))  # as the motion stage has them
     g0, g1 = (blurred_frames(grey_levels(f[0])[None], 1.0) for f in (f0, f1))
     args = ([(np.eye(4), g0[0][0], np.eye(4), f0[1])], (X, n), tuple(a[0] for a in g1), K, np.eye(4), f1[1])
     pts1, valid1 = backproject_depth(np.nan_to_num(f1[1]), K)
@@ -237,7 +239,9 @@ def _least_seen(texture, mesh=None, depth: bool = True):
 
 def test_the_least_seen_turn_is_the_one_neither_texture_nor_shape_shows():
     """A can ringed by stripes about its axis shows a turn about that axis only in its facets' shading, and its
-    shape not at all; a random texture shows it. A box's shape holds that turn where its rings do not."""
+    shape hardly; a random texture shows it. A box's shape holds that turn where its rings do not."""
+    from egotraj_builders.stages.turn_seen import least_seen_turn
+
     textured = _least_seen(None)[0]
     rings, truth, args = _least_seen(RINGS)
     assert rings.sd_deg > 2.5 * textured.sd_deg, (rings, textured)  # 0.16 against 0.06 degrees
@@ -247,6 +251,4 @@ def test_the_least_seen_turn_is_the_one_neither_texture_nor_shape_shows():
     alone, held = _least_seen(RINGS, box, depth=False)[0], _least_seen(RINGS, box)[0]
     assert held.sd_deg < 0.5 * alone.sd_deg, (alone, held)  # a box's turn about its rings' axis: 0.33 -> 0.13
     away = se3(Rotation.from_euler("y", 180, degrees=True).as_matrix(), np.zeros(3))
-    from egotraj_builders.stages.turn_seen import least_seen_turn
-
     assert np.isnan(least_seen_turn(away, *args).sd_deg)  # the camera sees none of it
