@@ -421,7 +421,6 @@ def main() -> None:
             print(f"{'':<24}GD of what the samples' quality marks claim ({c['n']} runs, spheres claim none): "
                   f"{c['gd_deg']:.2f} / {c['worst_gd_deg']:.2f}; {c['silent']} kept runs claim a rotation more than "
                   f"{CLAIM_SILENT_DEG:g}° off")
-        if c["n"]:
             cells = ", ".join(f"{name} {b['gd_deg']:.2f} / {b['worst_gd_deg']:.2f} ({b['n']})" for name, b in
                               zip(("under 0.3°", "0.3-1°", "from 1°", "not measured"), s["turn_sd_split"]) if b["n"])
             print(f"{'':<24}that GD by the samples' turn_sd_deg (median step): {cells}")

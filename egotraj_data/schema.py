@@ -306,9 +306,8 @@ def _check_array(f: Field, v: Any, dims: dict[str, tuple[int, str]]) -> str | No
             return f"expected encoded bytes or an array of {want}, got {a.dtype}"
     elif a.dtype.kind not in "biuf":
         return f"expected a numeric array ({f.dtype}), got dtype {a.dtype}"
-    elif f.dtype.startswith("float") and not np.all(np.isfinite(a) | (f.nan_missing & np.isnan(a))):
-        bad = int(np.size(a) - (np.isfinite(a) | (f.nan_missing & np.isnan(a))).sum())
-        return f"contains {bad} {'infinite' if f.nan_missing else 'non-finite'} value(s)"
+    elif f.dtype.startswith("float") and not (usable := np.isfinite(a) | (f.nan_missing & np.isnan(a))).all():
+        return f"contains {int(usable.size - usable.sum())} {'infinite' if f.nan_missing else 'non-finite'} value(s)"
     if a.ndim != len(f.shape):
         return f"expected shape {_fmt_shape(f.shape)}, got {a.shape}"
     for want, got in zip(f.shape, a.shape):

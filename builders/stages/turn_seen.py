@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 from egotraj_builders.stages.symmetry import perpendicular_basis
-from egotraj_builders.stages.twist import facing, photometric_problem, turn
+from egotraj_builders.stages.twist import depth_matches, photometric_problem, turn
 
 
 class SeenTurn(NamedTuple):
@@ -65,16 +65,15 @@ def _shape_information(M, points, normals, target, max_dist, pose, c, min_cos, f
     The noise: the RMS distance of the points that count, at least ``floor_m`` (metres). Zeros where fewer than 10
     count.
     """
-    Y, n = points @ M[:3, :3].T + M[:3, 3], normals @ M[:3, :3].T
-    keep = facing(Y, n, pose, min_cos)
-    d = np.full(len(Y), np.inf)
-    if keep.any() and target.n:
-        d[keep] = target.query(Y[keep], k=1, distance_upper_bound=max_dist)[0]
-    keep = np.isfinite(d)
-    if keep.sum() < 10:
+    if not target.n:
         return np.zeros((6, 6))
-    j = np.c_[n[keep], np.cross(Y[keep] - c, n[keep])]  # d(n · Y) / d(v, w)
-    return j.T @ j / max(float(np.sqrt(np.mean(d[keep] ** 2))), floor_m) ** 2
+    Y, n, seen, d = depth_matches(M, points, normals, target, pose, max_dist, min_cos)
+    near = np.isfinite(d)
+    if near.sum() < 10:
+        return np.zeros((6, 6))
+    Y, n, d = Y[seen][near], n[seen][near], d[near]
+    j = np.c_[n, np.cross(Y - c, n)]  # d(n · Y) / d(v, w)
+    return j.T @ j / max(float(np.sqrt(np.mean(d ** 2))), floor_m) ** 2
 
 
 def turn_pin(distance, M: np.ndarray, symmetry, spacing: float, deg: float = 5.0, base: float | None = None) -> float:

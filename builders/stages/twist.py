@@ -358,12 +358,22 @@ def depth_residual(M: np.ndarray, points: np.ndarray, normals: np.ndarray, targe
     capped at ``max_dist``. A turn about a true symmetry axis leaves it unchanged; a turn of an object that
     is not symmetric, or a swing the depth does not allow, raises it. inf with fewer than ``min_points``.
     """
-    Y = points @ M[:3, :3].T + M[:3, 3]
-    seen = facing(Y, normals @ M[:3, :3].T, pose, min_cos)
+    _, _, seen, d = depth_matches(M, points, normals, target, pose, max_dist, min_cos)
     if seen.sum() < min_points or target.n == 0:
         return float("inf")
-    d = np.minimum(target.query(Y[seen], k=1, distance_upper_bound=max_dist)[0], max_dist)
-    return float(np.sqrt(np.mean(d * d)))
+    return float(np.sqrt(np.mean(np.minimum(d, max_dist) ** 2)))
+
+
+def depth_matches(M: np.ndarray, points: np.ndarray, normals: np.ndarray, target, pose: np.ndarray, max_dist: float,
+                  min_cos: float = 0.3) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`depth_residual`'s matching: ``(Y, normals)`` moved by ``M``, ``seen`` (facing ``pose``), ``d``.
+
+    ``d`` (seen.sum(),): metres to the nearest point of ``target``, inf beyond ``max_dist``; empty if it has none.
+    """
+    Y, n = points @ M[:3, :3].T + M[:3, 3], normals @ M[:3, :3].T
+    seen = facing(Y, n, pose, min_cos)
+    d = target.query(Y[seen], k=1, distance_upper_bound=max_dist)[0] if seen.any() and target.n else np.zeros(0)
+    return Y, n, seen, d
 
 
 def pose_disagreement_deg(A: np.ndarray, B: np.ndarray | None, symmetry=None) -> float:
